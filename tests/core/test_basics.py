@@ -1,0 +1,74 @@
+import math
+
+import numpy as np
+import pytest
+
+from ttcore import Cancelled
+from ttcore._validate import (InsufficientMemoryError, check_array, check_eps, check_indices,
+                              check_memory, check_order)
+from ttcore.metrics import psnr, psnr_from_relative_error, relative_error
+from ttcore.progress import report, scaled
+
+
+def test_report_cancels_on_false():
+    seen = []
+    report(lambda f, m: seen.append((f, m)), 0.5, "half")
+    assert seen == [(0.5, "half")]
+    with pytest.raises(Cancelled, match="50%"):
+        report(lambda f, m: False, 0.5, "half")
+
+
+def test_scaled_maps_fraction():
+    seen = []
+    sub = scaled(lambda f, m: seen.append(f), 0.2, 0.6)
+    sub(0.5, "x")
+    assert seen == [pytest.approx(0.4)]
+    assert scaled(None, 0, 1) is None
+
+
+@pytest.mark.parametrize("bad", [np.zeros(()), np.zeros((0, 3)), np.array([1.0, np.nan]),
+                                 np.array([np.inf]), np.array(["a"])])
+def test_check_array_rejects(bad):
+    with pytest.raises(ValueError):
+        check_array(bad)
+
+
+@pytest.mark.parametrize("eps", [-0.1, 1.0, float("nan"), "x"])
+def test_check_eps_rejects(eps):
+    with pytest.raises(ValueError, match="eps"):
+        check_eps(eps)
+
+
+def test_check_order():
+    assert check_order(None, 3) == (0, 1, 2)
+    assert check_order([2, 0, 1], 3) == (2, 0, 1)
+    with pytest.raises(ValueError, match="permutation"):
+        check_order([0, 0, 1], 3)
+
+
+def test_check_indices():
+    idx = check_indices([[0, 1], [2, 3]], (3, 4))
+    assert idx.shape == (2, 2)
+    with pytest.raises(IndexError, match="index 4 out of range for axis 1"):
+        check_indices([[0, 4]], (3, 4))
+    with pytest.raises(IndexError, match="index -1"):
+        check_indices([[-1, 0]], (3, 4))
+    with pytest.raises(ValueError, match=r"shape \(M, 2\)"):
+        check_indices([[0, 1, 2]], (3, 4))
+
+
+def test_check_memory(monkeypatch):
+    monkeypatch.setenv("TTBTF_MAX_BYTES", "1000")
+    check_memory(10, "small")
+    with pytest.raises(InsufficientMemoryError, match="big job"):
+        check_memory(10**6, "big job")
+
+
+def test_metrics(rng):
+    a = rng.random((10, 10)) * 255
+    b = a + 1.0
+    assert psnr(a, b) == pytest.approx(20 * math.log10(255))
+    rel = relative_error(a, b)
+    assert rel == pytest.approx(np.linalg.norm(b - a) / np.linalg.norm(a))
+    assert psnr_from_relative_error(rel, np.linalg.norm(a), a.size) == pytest.approx(psnr(a, b))
+    assert relative_error(np.zeros(3), np.zeros(3)) == 0.0

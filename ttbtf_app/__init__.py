@@ -1,0 +1,1 @@
+"""ttbtf's faces over ttcore: the command line (no Qt) and the desktop application."""

@@ -1,0 +1,17 @@
+"""ttcore: tensor-train and Tucker compression of bidirectional texture functions.
+
+numpy/scipy only: this package never imports a GUI or plotting library.
+"""
+
+from ._validate import InsufficientMemoryError
+from .decompositions import Decomposition
+from .progress import Cancelled, ProgressCallback
+
+__all__ = [
+    "Cancelled",
+    "Decomposition",
+    "InsufficientMemoryError",
+    "ProgressCallback",
+]
+
+__version__ = "0.1.0"

@@ -1,0 +1,201 @@
+"""Input checks shared by the decompositions and the codec.
+
+Every check raises an exception whose message names the broken invariant and
+the value seen, so a user can act on it.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+__all__ = [
+    "InsufficientMemoryError",
+    "available_memory",
+    "check_array",
+    "check_eps",
+    "check_indices",
+    "check_memory",
+    "check_order",
+]
+
+
+class InsufficientMemoryError(MemoryError):
+    """A job was refused up front because its working set would not fit in memory."""
+
+
+def available_memory() -> int:
+    """Bytes of memory the OS reports as available (``MemAvailable``), or a large default.
+
+    Returns
+    -------
+    int
+        Available bytes; ``2**63`` when the OS does not say (non-Linux).
+    """
+    try:
+        with open("/proc/meminfo", encoding="ascii") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return 2**63
+
+
+def check_memory(nbytes: int, what: str, fraction: float = 0.9) -> None:
+    """Refuse a job whose estimated working set exceeds the available memory.
+
+    Parameters
+    ----------
+    nbytes
+        Estimated bytes the job will allocate.
+    what
+        Description of the job, used in the message.
+    fraction
+        Part of the available memory the job may use.
+
+    Raises
+    ------
+    InsufficientMemoryError
+        If ``nbytes`` exceeds ``fraction`` times the available memory, or the
+        ``TTBTF_MAX_BYTES`` environment variable when that is set and lower.
+    """
+    limit = int(available_memory() * fraction)
+    env = os.environ.get("TTBTF_MAX_BYTES")
+    if env:
+        limit = min(limit, int(float(env)))
+    if nbytes > limit:
+        raise InsufficientMemoryError(
+            f"{what} needs about {nbytes / 2**30:.2f} GiB but only {limit / 2**30:.2f} GiB "
+            "may be used; decode a slice or a subset instead, or crop the input"
+        )
+
+
+def check_array(array: ArrayLike, name: str = "array") -> np.ndarray:
+    """Return ``array`` as an ndarray of at least one dimension with finite, non-empty data.
+
+    Parameters
+    ----------
+    array
+        Any array-like of real numbers.
+    name
+        Name used in error messages.
+
+    Returns
+    -------
+    numpy.ndarray
+        The input (not copied when it already is an ndarray).
+
+    Raises
+    ------
+    ValueError
+        If the array is 0-d, empty, not real-valued, or holds NaN or Inf.
+    """
+    a = np.asarray(array)
+    if a.ndim == 0:
+        raise ValueError(f"{name} must have at least one dimension, got a 0-d array")
+    if a.size == 0:
+        raise ValueError(f"{name} is empty (shape {a.shape}); every mode needs size >= 1")
+    if not (np.issubdtype(a.dtype, np.integer) or np.issubdtype(a.dtype, np.floating)
+            or a.dtype == np.bool_):
+        raise ValueError(f"{name} must hold real numbers, got dtype {a.dtype}")
+    if np.issubdtype(a.dtype, np.floating):
+        bad = _count_nonfinite(a)
+        if bad:
+            raise ValueError(
+                f"{name} holds {bad} NaN or Inf values (of {a.size}); "
+                "replace or mask them before compressing"
+            )
+    return a
+
+
+def _count_nonfinite(a: np.ndarray, chunk: int = 1 << 24) -> int:
+    """Count non-finite values in chunks so a huge array needs no full-size temporary."""
+    flat = a.reshape(-1) if a.flags.c_contiguous else a.ravel(order="K")
+    total = 0
+    for start in range(0, flat.size, chunk):
+        part = flat[start:start + chunk]
+        if not np.isfinite(part).all():
+            total += int(np.count_nonzero(~np.isfinite(part)))
+    return total
+
+
+def check_eps(eps: float, name: str = "eps") -> float:
+    """Check a relative tolerance lies in [0, 1).
+
+    Raises
+    ------
+    ValueError
+        If ``eps`` is not a finite number in [0, 1).
+    """
+    try:
+        value = float(eps)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a number in [0, 1), got {eps!r}") from None
+    if not (0.0 <= value < 1.0):
+        raise ValueError(f"{name} must be in [0, 1), got {value!r}")
+    return value
+
+
+def check_order(order: Sequence[int] | None, ndim: int) -> tuple[int, ...]:
+    """Check a mode order is a permutation of ``range(ndim)``; ``None`` means identity.
+
+    Raises
+    ------
+    ValueError
+        If ``order`` is not a permutation of the tensor's axes.
+    """
+    if order is None:
+        return tuple(range(ndim))
+    try:
+        perm = tuple(int(k) for k in order)
+    except (TypeError, ValueError):
+        raise ValueError(f"order must be a sequence of axis numbers, got {order!r}") from None
+    if sorted(perm) != list(range(ndim)):
+        raise ValueError(
+            f"order must be a permutation of 0..{ndim - 1} (one entry per axis), got {perm}"
+        )
+    return perm
+
+
+def check_indices(indices: ArrayLike, shape: Sequence[int]) -> NDArray[np.intp]:
+    """Check an ``(M, N)`` array of multi-indices against ``shape``.
+
+    Negative indices are not accepted (they are almost always a bug in texel
+    addressing). A single multi-index of length N is accepted as ``M = 1``.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(M, N)`` array of dtype ``intp``.
+
+    Raises
+    ------
+    ValueError
+        If the array is not ``(M, N)`` or not integral.
+    IndexError
+        If an index is negative or not below its mode size (the first offender is named).
+    """
+    idx = np.asarray(indices)
+    n = len(shape)
+    if idx.ndim == 1 and idx.shape[0] == n:
+        idx = idx[None, :]
+    if idx.ndim != 2 or idx.shape[1] != n:
+        raise ValueError(f"indices must have shape (M, {n}), got {idx.shape}")
+    if idx.size and not np.issubdtype(idx.dtype, np.integer):
+        if not np.issubdtype(idx.dtype, np.floating) or not np.all(idx == np.round(idx)):
+            raise ValueError(f"indices must be integers, got dtype {idx.dtype}")
+    idx = idx.astype(np.intp, copy=False)
+    if idx.size:
+        upper = np.asarray(shape, dtype=np.intp)
+        bad = (idx < 0) | (idx >= upper)
+        if bad.any():
+            row, axis = np.argwhere(bad)[0]
+            raise IndexError(
+                f"index {int(idx[row, axis])} out of range for axis {int(axis)} of size "
+                f"{int(upper[axis])} (row {int(row)} of the query)"
+            )
+    return idx

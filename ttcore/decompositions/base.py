@@ -1,0 +1,163 @@
+"""The interface every compressed representation shares (TT, Tucker).
+
+Conventions (all decompositions):
+
+- Indices are always given in the tensor's own axis order (for a BTF:
+  x, y, c, v, l), whatever mode order the decomposition was computed in.
+- ``error`` is the relative error ``||A - A~|| / ||A||`` the algorithm
+  achieved, computed exactly from the discarded energy (``None`` if unknown),
+  for the factors as held in memory (float32/float64).
+- ``nbytes(dtype)`` counts stored coefficients only, at ``dtype``.
+- ``astype("float16")`` returns a copy rescaled so no coefficient over- or
+  underflows float16, with ``storage_error`` measuring what the cast added.
+"""
+
+from __future__ import annotations
+
+import abc
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, DTypeLike
+
+from .._validate import check_memory
+
+__all__ = ["Decomposition"]
+
+
+class Decomposition(abc.ABC):
+    """Abstract compressed tensor with random access and slice decoding."""
+
+    #: Short method name used in files and reports ("tt", "tucker").
+    method: str = ""
+
+    @property
+    @abc.abstractmethod
+    def shape(self) -> tuple[int, ...]:
+        """Shape of the represented tensor, in its own axis order."""
+
+    @property
+    @abc.abstractmethod
+    def ranks(self) -> tuple[int, ...]:
+        """Ranks of the decomposition (TT: bond ranks; Tucker: per-mode ranks)."""
+
+    @property
+    @abc.abstractmethod
+    def n_params(self) -> int:
+        """Number of stored coefficients."""
+
+    @property
+    def ndim(self) -> int:
+        """Number of modes."""
+        return len(self.shape)
+
+    @property
+    def size(self) -> int:
+        """Number of values of the represented tensor."""
+        return int(np.prod(self.shape, dtype=np.int64))
+
+    @abc.abstractmethod
+    def evaluate(self, indices: ArrayLike) -> np.ndarray:
+        """Values at ``M`` multi-indices.
+
+        Parameters
+        ----------
+        indices
+            ``(M, N)`` integer array in the tensor's own axis order.
+
+        Returns
+        -------
+        numpy.ndarray
+            ``(M,)`` values.
+        """
+
+    @abc.abstractmethod
+    def fibers(self, indices: ArrayLike, axis: int) -> np.ndarray:
+        """Whole fibres along ``axis`` at ``M`` multi-indices (e.g. the 3 colours of M texels).
+
+        Parameters
+        ----------
+        indices
+            ``(M, N)`` integer array; the entry at ``axis`` is ignored.
+        axis
+            The axis that is kept whole.
+
+        Returns
+        -------
+        numpy.ndarray
+            ``(M, shape[axis])`` values.
+        """
+
+    @abc.abstractmethod
+    def slice(self, fixed: Mapping[int, int]) -> np.ndarray:
+        """Decode the sub-tensor with the axes in ``fixed`` held at given indices.
+
+        Parameters
+        ----------
+        fixed
+            ``{axis: index}``; for a BTF, ``{3: v, 4: l}`` gives the (x, y, c) image.
+
+        Returns
+        -------
+        numpy.ndarray
+            The remaining axes, in the tensor's own axis order.
+        """
+
+    @abc.abstractmethod
+    def ops_per_texel(self, colour_axis: int = 2) -> int:
+        """Floating-point operations (sums plus products) to decode one texel with all colours.
+
+        Counted as the seed paper counts them.
+        """
+
+    @abc.abstractmethod
+    def astype(self, dtype: DTypeLike) -> Decomposition:
+        """A copy with coefficients stored as ``dtype`` (float16 storage is range-balanced)."""
+
+    @abc.abstractmethod
+    def to_arrays(self) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+        """Everything needed to rebuild this object: JSON-able metadata and named arrays."""
+
+    @classmethod
+    @abc.abstractmethod
+    def from_arrays(
+        cls, meta: Mapping[str, Any], arrays: Mapping[str, np.ndarray]
+    ) -> Decomposition:
+        """Rebuild from :meth:`to_arrays` output, checking every shape against ``meta``."""
+
+    # ---- shared, concrete -------------------------------------------------
+
+    def full(self, max_bytes: int | None = None) -> np.ndarray:
+        """Decode the whole tensor.
+
+        Parameters
+        ----------
+        max_bytes
+            Refuse when the result would exceed this many bytes (default: what
+            the machine has available).
+
+        Raises
+        ------
+        InsufficientMemoryError
+            When the dense tensor would not fit.
+        """
+        need = self.size * 4
+        what = f"decoding the full {self.shape} tensor"
+        if max_bytes is not None and need > max_bytes:
+            from .._validate import InsufficientMemoryError
+
+            raise InsufficientMemoryError(
+                f"{what} needs {need / 2**30:.2f} GiB, more than the {max_bytes / 2**30:.2f} "
+                "GiB allowed; decode a slice instead"
+            )
+        check_memory(need, what)
+        return self.slice({})
+
+    def nbytes(self, dtype: DTypeLike = np.float16) -> int:
+        """Bytes of the stored coefficients at ``dtype`` (default: 16-bit floats, as the paper)."""
+        return int(self.n_params) * np.dtype(dtype).itemsize
+
+    def compression_ratio(self, dtype: DTypeLike = np.float16, raw_itemsize: int = 1) -> float:
+        """Raw size (``raw_itemsize`` bytes a value, 1 for uint8) over the stored size."""
+        return self.size * raw_itemsize / max(1, self.nbytes(dtype))
