@@ -1,0 +1,6 @@
+"""BTF datasets: the data model, direction tables, readers, writers and synthetic materials."""
+
+from .dataset import AXES, BTF, Encoding
+from .directions import Directions, bonn81
+
+__all__ = ["AXES", "BTF", "Directions", "Encoding", "bonn81"]
