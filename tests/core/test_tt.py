@@ -1,0 +1,438 @@
+"""TT engine: error guarantee, exact ranks, decoding, rounding, storage, accounting, errors."""
+
+from __future__ import annotations
+
+import gc
+import math
+import tracemalloc
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+import ttcore
+from ttcore import Cancelled, TensorTrain, tt_svd
+from ttcore.decompositions import tt as ttmod
+
+SETTINGS = settings(max_examples=25, deadline=None,
+                    suppress_health_check=[HealthCheck.too_slow])
+
+
+def rel_err(ref: np.ndarray, approx: np.ndarray) -> float:
+    ref64 = np.asarray(ref, dtype=np.float64)
+    return float(np.linalg.norm(np.asarray(approx, dtype=np.float64) - ref64)
+                 / np.linalg.norm(ref64))
+
+
+def random_tt(rng: np.random.Generator, dims, ranks, dtype=np.float64) -> TensorTrain:
+    full_ranks = (1,) + tuple(ranks) + (1,)
+    cores = [rng.standard_normal((full_ranks[k], n, full_ranks[k + 1])).astype(dtype)
+             for k, n in enumerate(dims)]
+    return TensorTrain(cores)
+
+
+def smooth_tensor(rng: np.random.Generator, shape) -> np.ndarray:
+    """A tensor with decaying TT spectra (sum of separable terms plus noise)."""
+    out = np.zeros(shape)
+    for j in range(6):
+        term = np.ones(())
+        for n in shape:
+            term = np.multiply.outer(term, rng.standard_normal(n))
+        out += term * 0.5 ** j
+    return out + 0.01 * rng.standard_normal(shape)
+
+
+shapes = st.lists(st.integers(1, 6), min_size=2, max_size=6).filter(
+    lambda s: math.prod(s) <= 3000)
+
+
+# ---- error guarantee ----------------------------------------------------
+
+@SETTINGS
+@given(shape=shapes, eps=st.floats(0.0, 0.9), seed=st.integers(0, 2**31 - 1),
+       budget=st.sampled_from(["adaptive", "uniform"]), data=st.data())
+def test_error_bound_and_exact_error(shape, eps, seed, budget, data):
+    rng = np.random.default_rng(seed)
+    a = rng.standard_normal(shape).astype(np.float32)
+    order = data.draw(st.permutations(range(len(shape))))
+    tt = tt_svd(a, eps, order=order, budget=budget)
+    true = rel_err(a, tt.full())
+    assert tt.order == tuple(order)
+    assert tt.shape == tuple(shape)
+    assert not tt.rank_capped
+    assert true <= eps + 1e-5
+    assert tt.error <= eps + 1e-6
+    # the reported error is the measured one, not a bound (float32 energy rounding aside)
+    assert abs(tt.error ** 2 - true ** 2) <= 1e-3 * true ** 2 + len(shape) * 1e-6
+
+
+def test_adaptive_budget_never_bigger_than_uniform_on_smooth_data(rng):
+    a = smooth_tensor(rng, (8, 9, 10, 7, 6)).astype(np.float32)
+    ad = tt_svd(a, 0.05, budget="adaptive")
+    un = tt_svd(a, 0.05, budget="uniform")
+    assert ad.n_params <= un.n_params
+    for tt in (ad, un):
+        assert rel_err(a, tt.full()) <= 0.05
+        assert tt.error == pytest.approx(rel_err(a, tt.full()), rel=1e-3)
+
+
+@pytest.mark.parametrize("eps,method", [(0.3, "gram32"), (3e-3, "gram64"), (1e-7, "svd64")])
+def test_each_factorisation_path_keeps_the_bound(rng, eps, method):
+    a = smooth_tensor(rng, (7, 8, 9, 6)).astype(np.float32)
+    tt = tt_svd(a, eps)
+    assert tt.methods[0] == method
+    true = rel_err(a, tt.full())
+    assert true <= eps * (1 + 1e-4) + 2e-7
+    assert tt.error == pytest.approx(true, rel=2e-3, abs=1e-6)  # + float32 core rounding
+
+
+def test_float32_gram_falls_back_when_budget_is_below_precision(rng):
+    a = smooth_tensor(rng, (6, 7, 8)).astype(np.float32)
+    loose = tt_svd(a, 0.2)
+    tight = tt_svd(a, 0.005)
+    assert set(loose.methods) == {"gram32"}
+    assert "gram32" not in tight.methods
+    assert rel_err(a, tight.full()) <= 0.005
+
+
+def test_tall_unfoldings(rng):
+    # first unfolding tall (40 x 6), last ones tall too
+    a = smooth_tensor(rng, (40, 3, 2)).astype(np.float32)
+    for eps in (0.0, 0.01, 0.2):
+        tt = tt_svd(a, eps)
+        assert rel_err(a, tt.full()) <= eps + 1e-5
+
+
+def test_rank_cap_reports_exact_error(rng):
+    a = rng.standard_normal((6, 7, 8, 5)).astype(np.float32)
+    tt = tt_svd(a, 0.01, max_rank=3)
+    assert max(tt.ranks) <= 3
+    assert tt.rank_capped
+    true = rel_err(a, tt.full())
+    assert true > 0.01
+    assert tt.error == pytest.approx(true, rel=1e-4)
+
+
+def test_rank_cap_that_does_not_bind_is_not_reported(rng):
+    a = random_tt(rng, (5, 6, 7), (2, 2)).full().astype(np.float32)
+    tt = tt_svd(a, 1e-3, max_rank=4)
+    assert tt.ranks == (2, 2)
+    assert not tt.rank_capped
+
+
+# ---- exact ranks, dtypes, orders -----------------------------------------
+
+@SETTINGS
+@given(seed=st.integers(0, 2**31 - 1), n_modes=st.integers(2, 5),
+       dtype=st.sampled_from([np.float32, np.float64]))
+def test_exact_low_rank_recovered(seed, n_modes, dtype):
+    rng = np.random.default_rng(seed)
+    dims = tuple(int(d) for d in rng.integers(4, 8, n_modes))
+    ranks = []
+    for k in range(n_modes - 1):  # a rank can't exceed either side's product
+        bound = min(math.prod(dims[:k + 1]), math.prod(dims[k + 1:]))
+        ranks.append(int(rng.integers(1, min(3, bound) + 1)))
+    a = random_tt(rng, dims, ranks).full()
+    tt = tt_svd(a.astype(dtype), 1e-4, dtype=dtype)
+    assert tt.ranks == tuple(ranks)
+    assert rel_err(a, tt.full()) <= 1e-4
+
+
+def test_uint8_input_matches_float_input(rng):
+    a = (rng.random((9, 8, 3, 7, 6)) * 255).astype(np.uint8)
+    t8 = tt_svd(a, 0.1, order=(3, 0, 2, 1, 4))
+    t32 = tt_svd(a.astype(np.float32), 0.1, order=(3, 0, 2, 1, 4))
+    assert t8.ranks == t32.ranks
+    np.testing.assert_allclose(t8.full(), t32.full(), rtol=0, atol=1e-2)
+    assert t8.norm == pytest.approx(np.linalg.norm(a.astype(np.float64)))
+
+
+def test_blocked_reading_of_a_permuted_input_matches(rng, monkeypatch):
+    a = (rng.random((6, 5, 3, 7, 4)) * 255).astype(np.uint8)
+    order = (4, 1, 3, 0, 2)
+    ref = tt_svd(a, 0.05, order=order)
+    monkeypatch.setattr(ttmod, "_BLOCK_ELEMS", 50)  # forces many strided blocks
+    blocked = tt_svd(a, 0.05, order=order)
+    assert blocked.ranks == ref.ranks
+    np.testing.assert_allclose(blocked.full(), ref.full(), atol=1e-2)
+    assert blocked.error == pytest.approx(ref.error, rel=1e-4)
+
+
+@SETTINGS
+@given(data=st.data(), seed=st.integers(0, 2**31 - 1))
+def test_any_order_round_trips(data, seed):
+    rng = np.random.default_rng(seed)
+    shape = data.draw(st.lists(st.integers(2, 5), min_size=2, max_size=5))
+    order = data.draw(st.permutations(range(len(shape))))
+    a = rng.standard_normal(shape)
+    tt = tt_svd(a, 0.0, order=order)
+    assert tt.shape == tuple(shape)
+    assert [tt.cores[k].shape[1] for k in range(len(shape))] == [shape[ax] for ax in order]
+    np.testing.assert_allclose(tt.full(), a, atol=1e-4)
+
+
+def test_one_mode_tensor(rng):
+    a = rng.standard_normal(7).astype(np.float32)
+    tt = tt_svd(a, 0.1)
+    assert tt.ranks == ()
+    np.testing.assert_array_equal(tt.full(), a)
+    assert tt.error == 0.0
+
+
+# ---- decoding ------------------------------------------------------------
+
+@SETTINGS
+@given(seed=st.integers(0, 2**31 - 1), data=st.data())
+def test_evaluate_fibers_slices_equal_dense(seed, data):
+    rng = np.random.default_rng(seed)
+    n = data.draw(st.integers(2, 5))
+    shape = tuple(data.draw(st.lists(st.integers(1, 6), min_size=n, max_size=n)))
+    order = data.draw(st.permutations(range(n)))
+    a = smooth_tensor(rng, shape).astype(np.float32)
+    tt = tt_svd(a, data.draw(st.sampled_from([0.0, 0.05, 0.3])), order=order)
+    full = tt.full()
+    m = data.draw(st.integers(0, 40))
+    idx = np.stack([rng.integers(0, s, m) for s in shape], axis=1).reshape(m, n)
+    np.testing.assert_allclose(tt.evaluate(idx), full[tuple(idx.T)], rtol=1e-5, atol=1e-5)
+    axis = data.draw(st.integers(0, n - 1))
+    want = np.moveaxis(full, axis, -1)[tuple(np.delete(idx, axis, axis=1).T)]
+    np.testing.assert_allclose(tt.fibers(idx, axis), want, rtol=1e-5, atol=1e-5)
+    fixed_axes = data.draw(st.lists(st.integers(0, n - 1), unique=True))
+    fixed = {ax: int(rng.integers(0, shape[ax])) for ax in fixed_axes}
+    sel = tuple(fixed.get(ax, slice(None)) for ax in range(n))
+    np.testing.assert_allclose(tt.slice(fixed), full[sel], rtol=1e-5, atol=1e-5)
+
+
+def test_btf_like_queries_use_caches(rng):
+    shape = (8, 8, 3, 9, 9)
+    a = smooth_tensor(rng, shape).astype(np.float32)
+    tt = tt_svd(a, 0.02)
+    full = tt.full()
+    idx = np.stack([rng.integers(0, s, 500) for s in shape], axis=1)
+    np.testing.assert_allclose(tt.fibers(idx, 2),
+                               full[idx[:, 0], idx[:, 1], :, idx[:, 3], idx[:, 4]], atol=1e-4)
+    np.testing.assert_allclose(tt.evaluate(idx), full[tuple(idx.T)], atol=1e-4)
+    assert tt._left_cache or tt._right_cache
+    np.testing.assert_allclose(tt.slice({3: 4, 4: 2}), full[:, :, :, 4, 2], atol=1e-4)
+    np.testing.assert_allclose(tt.slice({0: 1, 1: 5, 2: 0}), full[1, 5, 0], atol=1e-4)
+
+
+def test_single_index_row_and_empty_query(rng):
+    tt = random_tt(rng, (3, 4, 5), (2, 3))
+    full = tt.full()
+    assert tt.evaluate([1, 2, 3]) == pytest.approx(full[1, 2, 3])
+    assert tt.evaluate(np.zeros((0, 3), dtype=int)).shape == (0,)
+    assert tt.slice({0: 1, 1: 2, 2: 3}) == pytest.approx(full[1, 2, 3])
+
+
+def test_full_refused_when_too_big(rng):
+    tt = random_tt(rng, (10, 10, 10), (2, 2))
+    with pytest.raises(ttcore.InsufficientMemoryError, match="slice"):
+        tt.full(max_bytes=100)
+
+
+# ---- rounding ------------------------------------------------------------
+
+@SETTINGS
+@given(seed=st.integers(0, 2**31 - 1), eps1=st.sampled_from([0.0, 0.02, 0.1]),
+       eps2=st.floats(0.0, 0.8), max_rank=st.one_of(st.none(), st.integers(1, 6)))
+def test_rounding_never_increases_ranks_and_respects_tolerance(seed, eps1, eps2, max_rank):
+    rng = np.random.default_rng(seed)
+    a = smooth_tensor(rng, (5, 6, 4, 5)).astype(np.float32)
+    tt = tt_svd(a, eps1)
+    r = tt.round(eps2, max_rank=max_rank)
+    assert all(x <= y for x, y in zip(r.ranks, tt.ranks, strict=True))
+    if max_rank is not None:
+        assert max(r.ranks) <= max_rank
+    f1, f2 = tt.full(), r.full()
+    d = rel_err(f1, f2)
+    assert d == pytest.approx(r.rounding_error, rel=1e-3, abs=1e-5)
+    if max_rank is None or not r.rank_capped:
+        assert d <= eps2 + 1e-5
+    # the reported error after rounding is an upper bound against the original
+    assert rel_err(a, f2) <= r.error + 1e-5
+    assert r.error_exact == (r.rounding_error == 0.0)
+
+
+def test_round_relative_to_original_guarantees_eps(rng):
+    a = smooth_tensor(rng, (6, 7, 5, 6)).astype(np.float32)
+    tt = tt_svd(a, 0.01)
+    r = tt.round(0.08, relative_to="original")
+    assert r.n_params < tt.n_params
+    assert r.error <= 0.08 + 1e-9
+    assert rel_err(a, r.full()) <= 0.08
+    assert not r.error_exact
+    with pytest.raises(ValueError, match="below this TT's error"):
+        tt.round(tt.error / 2, relative_to="original")
+
+
+def test_round_sweep_is_monotone(rng):
+    a = smooth_tensor(rng, (6, 7, 5, 6)).astype(np.float32)
+    tt = tt_svd(a, 0.005)
+    sizes = [tt.round(e).n_params for e in (0.01, 0.05, 0.2)]
+    assert sizes == sorted(sizes, reverse=True)
+
+
+# ---- storage ---------------------------------------------------------------
+
+def test_float16_storage_of_a_large_norm_tensor(rng):
+    a = (smooth_tensor(rng, (8, 9, 3, 10, 10)) * 3e5).astype(np.float32)
+    tt = tt_svd(a, 0.02)
+    assert max(float(np.abs(c).max()) for c in tt.cores) > 65504  # a naive cast overflows
+    with np.errstate(over="ignore"):
+        assert not all(np.isfinite(c.astype(np.float16)).all() for c in tt.cores)
+    h = tt.astype("float16")
+    assert h.dtype == np.float16
+    assert all(np.isfinite(c).all() for c in h.cores)
+    f16 = h.full()
+    assert f16.dtype == np.float32  # decoded from cores upcast once
+    measured = float(np.linalg.norm((f16 - tt.full()).astype(np.float64))
+                     / np.linalg.norm(a.astype(np.float64)))
+    assert h.storage_error == pytest.approx(measured, rel=0.02)
+    # documented: at most N * 2**-11 (one float16 rounding per core, relative)
+    assert h.storage_error <= tt.ndim * 2.0 ** -11
+    assert rel_err(a, f16) <= tt.error + h.storage_error + 1e-7
+    # evaluation on float16 storage matches its own dense decode
+    idx = np.stack([rng.integers(0, s, 50) for s in a.shape], axis=1)
+    np.testing.assert_allclose(h.evaluate(idx), f16[tuple(idx.T)], rtol=1e-4, atol=1e-2)
+    assert h.nbytes() == 2 * tt.n_params
+    assert h.compression_ratio() == pytest.approx(a.size / (2 * tt.n_params))
+
+
+def test_astype_rejects_other_dtypes(rng):
+    tt = random_tt(rng, (3, 4), (2,))
+    with pytest.raises(ValueError, match="float16, float32 or float64"):
+        tt.astype(np.int16)
+
+
+def test_to_from_arrays_round_trip_and_validation(rng):
+    a = smooth_tensor(rng, (5, 6, 4)).astype(np.float32)
+    tt = tt_svd(a, 0.05, order=(2, 0, 1)).astype(np.float16)
+    meta, arrays = tt.to_arrays()
+    import json
+    meta = json.loads(json.dumps(meta))
+    back = TensorTrain.from_arrays(meta, arrays)
+    assert back.shape == tt.shape and back.order == tt.order and back.ranks == tt.ranks
+    assert back.error == tt.error and back.storage_error == tt.storage_error
+    np.testing.assert_array_equal(back.full(), tt.full())
+    bad = dict(arrays)
+    bad["core_1"] = bad["core_1"][:, :-1]
+    with pytest.raises(ValueError, match="core_1 has shape"):
+        TensorTrain.from_arrays(meta, bad)
+    with pytest.raises(ValueError, match="missing"):
+        TensorTrain.from_arrays(meta, {"core_0": arrays["core_0"]})
+    with pytest.raises(ValueError, match="dtype"):
+        TensorTrain.from_arrays(meta, {k: v.astype(np.float32) for k, v in arrays.items()})
+    with pytest.raises(ValueError, match="ranks"):
+        TensorTrain.from_arrays(dict(meta, ranks=[1]), arrays)
+
+
+# ---- accounting ------------------------------------------------------------
+
+def test_ops_per_texel_reproduces_seed_paper_table1():
+    # shapes of the paper's TT(1) rows (256 x 256 x 3 x 81 x 81, order x, y, c, v, l)
+    paper = {(61, 488, 131, 23): 450467, (41, 44, 19, 38): 10281, (60, 36, 13, 27): 7967,
+             (84, 1690, 1004, 44): 10565189}
+    for ranks, ops in paper.items():
+        full = (1,) + ranks + (1,)
+        # the count depends on the ranks and the colour count only (other modes kept small)
+        cores = [np.zeros((full[k], 3 if k == 2 else 1, full[k + 1]), np.float16)
+                 for k in range(5)]
+        tt = TensorTrain(cores)
+        assert tt.ops_per_texel() == ops
+        r3 = ranks[2]
+        assert tt.ops_per_texel(convention="minimal") == ops - 6 * (2 * r3 - 1)
+
+
+def test_ops_per_value_formula(rng):
+    tt = random_tt(rng, (3, 4, 5, 2), (2, 3, 2))
+    # sum (R_i - 1) R_{i+1} sums + sum R_i R_{i+1} products, i = 1..N-1
+    ranks = (2, 3, 2, 1)
+    want = sum((ranks[i] - 1) * ranks[i + 1] + ranks[i] * ranks[i + 1] for i in range(3))
+    assert tt.ops_per_texel(None) == want
+
+
+def test_counts_and_sizes(rng):
+    tt = random_tt(rng, (3, 4, 5), (2, 3))
+    assert tt.n_params == 3 * 2 + 2 * 4 * 3 + 3 * 5
+    assert tt.nbytes("float32") == 4 * tt.n_params
+    assert tt.ranks == (2, 3)
+
+
+# ---- bad input ----------------------------------------------------------------
+
+@pytest.mark.parametrize("arr,match", [
+    (np.zeros(()), "0-d"), (np.zeros((0, 3)), "empty"), (np.array([[1.0, np.nan]]), "NaN"),
+    (np.array([[np.inf, 1.0]]), "NaN or Inf"),
+])
+def test_bad_arrays(arr, match):
+    with pytest.raises(ValueError, match=match):
+        tt_svd(arr, 0.1)
+
+
+@pytest.mark.parametrize("kwargs,exc,match", [
+    ({"eps": -0.1}, ValueError, "eps"), ({"eps": 1.0}, ValueError, "eps"),
+    ({"eps": 0.1, "order": (0, 0, 1)}, ValueError, "permutation"),
+    ({"eps": 0.1, "order": (0, 1)}, ValueError, "permutation"),
+    ({"eps": 0.1, "max_rank": 0}, ValueError, "max_rank"),
+    ({"eps": 0.1, "dtype": np.float16}, ValueError, "float32 or float64"),
+    ({"eps": 0.1, "budget": "greedy"}, ValueError, "budget"),
+])
+def test_bad_arguments(rng, kwargs, exc, match):
+    with pytest.raises(exc, match=match):
+        tt_svd(rng.random((3, 4, 5)), **kwargs)
+
+
+def test_bad_queries(rng):
+    tt = random_tt(rng, (3, 4, 5), (2, 3))
+    with pytest.raises(IndexError, match="index 4 out of range for axis 1"):
+        tt.evaluate([[0, 4, 0]])
+    with pytest.raises(ValueError, match=r"shape \(M, 3\)"):
+        tt.evaluate([[0, 1]])
+    with pytest.raises(ValueError, match="axis 3 out of range"):
+        tt.fibers([[0, 0, 0]], 3)
+    with pytest.raises(IndexError, match="index 9 out of range for axis 2"):
+        tt.slice({2: 9})
+    with pytest.raises(ValueError, match="axis"):
+        tt.slice({7: 0})
+    with pytest.raises(ValueError, match="rank mismatch"):
+        TensorTrain([np.ones((1, 2, 2)), np.ones((3, 2, 1))])
+
+
+# ---- progress and cancellation --------------------------------------------------
+
+def test_progress_is_monotone_and_reaches_one(rng):
+    seen: list[float] = []
+    tt_svd(smooth_tensor(rng, (6, 7, 8, 5)).astype(np.float32), 0.05,
+           progress=lambda f, m: seen.append(f))
+    assert seen[-1] == 1.0
+    assert all(0.0 <= f <= 1.0 for f in seen)
+    assert seen == sorted(seen)
+
+
+@pytest.mark.parametrize("stop_after", [1, 3, 8])
+def test_cancellation_raises_and_leaves_nothing(rng, stop_after):
+    a = smooth_tensor(rng, (8, 9, 10, 7)).astype(np.float32)
+    calls = []
+
+    def cb(f: float, m: str) -> bool:
+        calls.append(f)
+        return len(calls) < stop_after
+
+    gc.collect()
+    tracemalloc.start()
+    before = tracemalloc.get_traced_memory()[0]
+    with pytest.raises(Cancelled):
+        tt_svd(a, 0.05, progress=cb)
+    gc.collect()
+    after = tracemalloc.get_traced_memory()[0]
+    tracemalloc.stop()
+    assert len(calls) == stop_after
+    assert after - before < 64 * 1024  # nothing half-built is kept alive
+
+
+def test_rounding_can_be_cancelled(rng):
+    tt = tt_svd(smooth_tensor(rng, (5, 6, 7)).astype(np.float32), 0.0)
+    with pytest.raises(Cancelled):
+        tt.round(0.1, progress=lambda f, m: False)

@@ -1,0 +1,1141 @@
+"""Tensor train (TT) decomposition: TT-SVD, rounding, random access and slice decoding.
+
+A tensor train of an N-mode tensor stores N cores ``G_k`` of shape
+``(R_k, I_k, R_{k+1})`` with ``R_0 = R_N = 1``; one value is the product of one
+matrix slice per core. The cores follow a *mode order* (a permutation of the
+tensor's axes) chosen at compression time; every query of a
+:class:`TensorTrain` takes indices in the tensor's own axis order.
+
+Algorithm notes (see :func:`tt_svd`):
+
+- Each TT-SVD step truncates one unfolding. The truncation is computed from the
+  Gram matrix of the unfolding's short side (one ``syrk`` plus one ``eigh``,
+  far cheaper than a dense SVD of a wide matrix), in float32 when the error
+  budget of the step is large compared with float32 rounding, else in float64,
+  else by an exact float64 SVD.
+- Whatever method picked the basis, the discarded energy is *measured*:
+  ``||M||^2 - ||U^T M||^2`` with an orthonormal ``U``, accumulated in float64.
+  The reported ``error`` is the root of the summed measured energies over
+  ``||A||``, which is the exact TT error up to float rounding because the left
+  cores are orthonormal. If the measured energy exceeds the step's budget the
+  rank grows until it fits (the guarantee never rests on the eigenvalues).
+- The input is read in blocks converted to the compute dtype on the fly, so a
+  uint8 input never gets a full-size float32 copy; a mode order is applied by a
+  strided view, not a permuted copy.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Iterator, Mapping, Sequence
+from typing import Any, Literal
+
+import numpy as np
+import scipy.linalg
+from numpy.typing import ArrayLike, DTypeLike
+
+from .._validate import check_array, check_eps, check_indices, check_memory, check_order
+from ..progress import ProgressCallback, report
+from .base import Decomposition
+
+__all__ = ["TensorTrain", "tt_svd"]
+
+log = logging.getLogger(__name__)
+
+Budget = Literal["adaptive", "uniform"]
+
+#: Elements of one converted input block (float32: 32 MiB).
+_BLOCK_ELEMS = 1 << 23
+#: Float32 Gram + eigh is used when a step's error budget is at least this
+#: fraction of the unfolding's energy (float32 rounding of the measured energy
+#: is then below 1e-3 of the budget); below, float64 Gram.
+_GRAM32_MIN_BUDGET = 1e-4
+#: Below this fraction even a float64 Gram cannot resolve the tail: exact SVD.
+_GRAM64_MIN_BUDGET = 1e-11
+#: Largest cache of a prefix/suffix product kept for random access (elements).
+_CACHE_ELEMS = 1 << 22
+_FLOAT16_MAX = float(np.finfo(np.float16).max)
+
+
+# --------------------------------------------------------------------------
+# matrix operands read in blocks
+# --------------------------------------------------------------------------
+
+
+class _Matrix:
+    """An ``(m, n)`` matrix whose blocks are produced in a compute dtype.
+
+    Wraps either the (strided, any-dtype) mode-0 unfolding of the input tensor
+    or a float array owned by the algorithm, so the first step never needs a
+    converted copy of the whole input.
+    """
+
+    def __init__(self, tensor: np.ndarray) -> None:
+        self.tensor = tensor  # N-d, axis 0 = rows, the rest flattened = columns
+        self.m = int(tensor.shape[0])
+        self.n = int(np.prod(tensor.shape[1:], dtype=np.int64))
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.m, self.n
+
+    def dense(self, dtype: np.dtype) -> np.ndarray:
+        """The whole matrix in ``dtype`` (a view when possible)."""
+        return np.ascontiguousarray(self.tensor, dtype=dtype).reshape(self.m, self.n)
+
+    def col_blocks(self, dtype: np.dtype, max_elems: int = _BLOCK_ELEMS
+                   ) -> Iterator[tuple[int, int, np.ndarray]]:
+        """Yield ``(c0, c1, block)`` with ``block = M[:, c0:c1]`` as C-contiguous ``dtype``."""
+        t, m = self.tensor, self.m
+        dims = t.shape[1:]
+        if t.ndim == 2 and t.flags.c_contiguous and t.dtype == dtype:
+            step = max(1, max_elems // max(1, m))
+            for c0 in range(0, self.n, step):
+                c1 = min(self.n, c0 + step)
+                yield c0, c1, t[:, c0:c1]
+            return
+        # smallest j such that one index range along dims[j] keeps blocks small
+        inner = 1
+        j = len(dims)
+        while j > 0 and m * inner * dims[j - 1] <= max_elems:
+            j -= 1
+            inner *= dims[j]
+        if j == 0:
+            yield 0, self.n, self.dense(dtype)
+            return
+        j -= 1  # axis whose index range is split; axes after it are whole
+        step = max(1, max_elems // max(1, m * inner))
+        outer_dims = dims[:j]
+        for outer in np.ndindex(*outer_dims):
+            base = (int(np.ravel_multi_index(outer, outer_dims)) if outer_dims else 0) * dims[j]
+            for a in range(0, dims[j], step):
+                b = min(dims[j], a + step)
+                blk = t[(slice(None),) + outer + (slice(a, b),)]
+                blk = np.ascontiguousarray(blk, dtype=dtype).reshape(m, -1)
+                yield (base + a) * inner, (base + b) * inner, blk
+
+    def row_blocks(self, dtype: np.dtype, max_elems: int = _BLOCK_ELEMS
+                   ) -> Iterator[tuple[int, int, np.ndarray]]:
+        """Yield ``(r0, r1, block)`` with ``block = M[r0:r1]`` as C-contiguous ``dtype``."""
+        step = max(1, max_elems // max(1, self.n))
+        for r0 in range(0, self.m, step):
+            r1 = min(self.m, r0 + step)
+            blk = np.ascontiguousarray(self.tensor[r0:r1], dtype=dtype)
+            yield r0, r1, blk.reshape(r1 - r0, self.n)
+
+
+def _sq_norm(a: np.ndarray, chunk: int = 1 << 22) -> float:
+    """Squared Frobenius norm accumulated in float64, in chunks (no full-size temporary)."""
+    flat = a.reshape(-1)
+    total = 0.0
+    for s in range(0, flat.size, chunk):
+        part = flat[s:s + chunk].astype(np.float64)
+        total += float(part @ part)
+    return total
+
+
+def _orthonormalize(u: np.ndarray) -> np.ndarray:
+    """Re-orthonormalise nearly orthonormal columns (Cholesky QR in float64)."""
+    u64 = u.astype(np.float64)
+    s = u64.T @ u64
+    try:
+        lower = np.linalg.cholesky(s)
+    except np.linalg.LinAlgError:
+        q, _ = np.linalg.qr(u64)
+        return q.astype(u.dtype)
+    q = scipy.linalg.solve_triangular(lower, u64.T, lower=True).T
+    return np.ascontiguousarray(q, dtype=u.dtype)
+
+
+class _Truncation:
+    """Result of one truncated factorisation ``M ~ U C`` with ``U`` orthonormal."""
+
+    def __init__(self, u: np.ndarray, c: np.ndarray, norm2: float, kept: float, capped: bool,
+                 method: str, same_values: bool) -> None:
+        self.u, self.c, self.capped, self.method = u, c, capped, method
+        self.norm2 = norm2  # ||M||^2
+        self.kept = kept  # ||U^T M||^2 before C is cast to the storage dtype
+        self.discarded = max(0.0, norm2 - kept)
+        # ||C||^2 of C as stored: what the next step measures its discards against
+        self.c_norm2 = kept if same_values else _sq_norm(c)
+
+
+def _select_rank(eigvals_desc: np.ndarray, norm2: float, allowance: float,
+                 max_rank: int | None) -> tuple[int, bool]:
+    """Smallest rank whose predicted tail energy fits ``allowance``; whether the cap bound."""
+    lam = np.clip(eigvals_desc.astype(np.float64), 0.0, None)
+    kept = np.cumsum(lam)
+    tail = norm2 - kept  # tail[r-1] = predicted energy discarded at rank r
+    fits = np.flatnonzero(tail <= allowance)
+    r = int(fits[0]) + 1 if fits.size else lam.size
+    r = max(1, r)
+    capped = False
+    if max_rank is not None and r > max_rank:
+        r, capped = max_rank, True
+    return r, capped
+
+
+def _truncate(mat: _Matrix, norm2: float | None, rel: float, max_rank: int | None,
+              dtype: np.dtype, progress: ProgressCallback | None, label: str) -> _Truncation:
+    """Truncate ``mat`` to the smallest rank whose measured discarded energy fits the budget.
+
+    The budget is ``rel * ||M||_F^2``. ``norm2`` is ``||M||_F^2`` (float64) if
+    known, else it is measured during the Gram pass. Chooses float32 Gram,
+    float64 Gram or exact SVD from ``rel`` (see module notes).
+    """
+    m, n = mat.shape
+    s = min(m, n)
+    gdtype: np.dtype
+    if dtype == np.float32 and rel >= _GRAM32_MIN_BUDGET:
+        gdtype = np.dtype(np.float32)
+    elif rel >= _GRAM64_MIN_BUDGET:
+        gdtype = np.dtype(np.float64)
+    else:
+        return _truncate_svd(mat, rel, max_rank, dtype, progress, label)
+
+    itemsize = gdtype.itemsize
+    # Gram (float64 accumulation when small), eigh copy + vectors + workspace, output <= M
+    work = s * s * (8 + 4 * itemsize) + s * min(s, n if m <= n else m) * itemsize
+    work += 2 * _BLOCK_ELEMS * itemsize + min(s, max_rank or s) * max(m, n) * dtype.itemsize
+    check_memory(int(work), f"{label} (Gram {s} x {s})")
+
+    wide = m <= n
+    acc = np.float64 if s * s * 8 <= (64 << 20) else gdtype
+    gram = np.zeros((s, s), dtype=acc)
+    blocks = mat.col_blocks(gdtype) if wide else mat.row_blocks(gdtype)
+    total = n if wide else m
+    measured = 0.0
+    for _, b, blk in blocks:
+        gram += (blk @ blk.T) if wide else (blk.T @ blk)
+        if norm2 is None:
+            measured += _sq_norm(blk)
+        report(progress, 0.6 * b / total, f"{label}: Gram matrix")
+    if norm2 is None:
+        norm2 = measured
+    allowance = rel * norm2
+    gram = gram.astype(gdtype, copy=False)
+    report(progress, 0.6, f"{label}: eigendecomposition ({s} x {s})")
+    lam, vec = scipy.linalg.eigh(gram, overwrite_a=True, check_finite=False, driver="evd")
+    del gram
+    lam, vec = lam[::-1], vec[:, ::-1]
+    r, capped = _select_rank(lam, norm2, allowance, max_rank)
+    report(progress, 0.8, f"{label}: projecting onto rank {r}")
+
+    while True:
+        # project in the Gram's precision; measure ||U^T M||^2 before the cast to ``dtype``
+        if wide:
+            u = vec[:, :r]
+            if gdtype == np.float32:
+                u = _orthonormalize(u)
+            u = np.ascontiguousarray(u, dtype=gdtype)
+            c = np.empty((r, n), dtype=dtype)
+            kept = 0.0
+            for a, b, blk in mat.col_blocks(gdtype):
+                part = u.T @ blk
+                kept += _sq_norm(part)
+                c[:, a:b] = part
+            u = u.astype(dtype, copy=False)
+        else:
+            v = np.ascontiguousarray(vec[:, :r], dtype=gdtype)
+            w = np.empty((m, r), dtype=gdtype)
+            for a, b, blk in mat.row_blocks(gdtype):
+                w[a:b] = blk @ v
+            q = np.linalg.qr(w)[0]
+            u = q if gdtype == np.float64 else _orthonormalize(q)
+            u = np.ascontiguousarray(u)
+            c_acc = np.zeros((r, n), dtype=gdtype)
+            for a, b, blk in mat.row_blocks(gdtype):
+                c_acc += u[a:b].T @ blk
+            kept = _sq_norm(c_acc)
+            c = c_acc.astype(dtype, copy=False)
+            u = u.astype(dtype, copy=False)
+        if r >= s:  # a complete orthonormal basis discards nothing (no float32 noise floor)
+            kept = norm2
+        discarded = max(0.0, norm2 - kept)
+        if discarded <= allowance or capped or r >= s:
+            break
+        # the eigenvalues were too optimistic (rounding): grow the rank and measure again
+        grow = max(1, r // 20)
+        new_r = min(s, r + grow)
+        if max_rank is not None and new_r > max_rank:
+            new_r, capped = max_rank, True
+            if new_r == r:
+                break
+        log.debug("%s: measured tail %.3g > budget %.3g at rank %d; trying %d",
+                  label, discarded, allowance, r, new_r)
+        r = new_r
+    method = "gram32" if gdtype == np.float32 else "gram64"
+    return _Truncation(u, c, norm2, kept, capped and discarded > allowance, method,
+                       same_values=gdtype == dtype and r < s)
+
+
+def _truncate_svd(mat: _Matrix, rel: float, max_rank: int | None,
+                  dtype: np.dtype, progress: ProgressCallback | None, label: str) -> _Truncation:
+    """Exact float64 SVD truncation (tight tolerances, where a Gram would lose the tail)."""
+    m, n = mat.shape
+    s = min(m, n)
+    check_memory(8 * (m * n * 2 + s * (m + n) + s * s), f"{label} (exact SVD {m} x {n})")
+    report(progress, 0.1, f"{label}: exact SVD ({m} x {n})")
+    a = mat.dense(np.dtype(np.float64))
+    try:
+        u, sv, _ = scipy.linalg.svd(a, full_matrices=False, check_finite=False,
+                                    lapack_driver="gesdd")
+    except np.linalg.LinAlgError:  # gesdd can fail to converge; gesvd is slower but robust
+        u, sv, _ = scipy.linalg.svd(a, full_matrices=False, check_finite=False,
+                                    lapack_driver="gesvd")
+    norm2 = _sq_norm(a)
+    allowance = rel * norm2
+    r, capped = _select_rank(sv ** 2, norm2, allowance, max_rank)
+    u = np.ascontiguousarray(u[:, :r])
+    c = (u.T @ a).astype(dtype)
+    # the tail of the singular values is the discarded energy without cancellation
+    tail = float(np.sum(sv[r:].astype(np.float64) ** 2))
+    return _Truncation(u.astype(dtype), c, norm2, max(0.0, norm2 - tail),
+                       capped and tail > allowance, "svd64", same_values=False)
+
+
+# --------------------------------------------------------------------------
+# TT-SVD
+# --------------------------------------------------------------------------
+
+
+def _step_allowance(total: float, spent: float, step: int, n_steps: int, budget: Budget) -> float:
+    if budget == "uniform":
+        return total / n_steps
+    return max(0.0, total - spent) / (n_steps - step)
+
+
+def tt_svd(
+    array: ArrayLike,
+    eps: float,
+    order: Sequence[int] | None = None,
+    max_rank: int | None = None,
+    progress: ProgressCallback | None = None,
+    *,
+    budget: Budget = "adaptive",
+    dtype: DTypeLike = np.float32,
+) -> TensorTrain:
+    """Compress a dense tensor into a tensor train with relative error at most ``eps``.
+
+    Parameters
+    ----------
+    array
+        Dense N-mode array (uint8, any integer or float dtype). It is read in
+        blocks converted to ``dtype``; no converted or permuted full copy is made.
+    eps
+        Relative tolerance in [0, 1): ``||A - TT||_F <= eps ||A||_F`` whenever
+        ``max_rank`` does not bind.
+    order
+        Mode order, a permutation of the axes (default: the axes as they are).
+        Core ``k`` of the result belongs to axis ``order[k]``.
+    max_rank
+        Optional cap on every TT rank. When it binds, the error may exceed
+        ``eps``; the achieved error is still reported exactly (``error``) and
+        ``rank_capped`` is set.
+    progress
+        ``progress(fraction, message)``; returning ``False`` cancels (raises
+        :class:`ttcore.Cancelled`, nothing is returned or kept).
+    budget
+        ``"adaptive"`` (default): each step may discard the still unused part of
+        the total budget ``eps^2 ||A||^2`` divided by the number of remaining
+        steps, so budget an early step did not need goes to later ones.
+        ``"uniform"``: every step discards at most ``eps^2 ||A||^2 / (N-1)``
+        (Oseledets' ``eps / sqrt(N-1)`` threshold). Both guarantee ``eps``.
+    dtype
+        Compute and storage dtype of the cores: float32 (default) or float64.
+
+    Returns
+    -------
+    TensorTrain
+        With ``error`` = ``sqrt(sum of discarded energies) / ||A||`` (exact up to
+        float rounding), ``norm`` = ``||A||``, ``rank_capped`` and ``methods``
+        (the factorisation used per step).
+
+    Raises
+    ------
+    ValueError
+        Bad array (0-d, empty, NaN/Inf), ``eps`` outside [0, 1), ``order`` not a
+        permutation, ``max_rank < 1`` or a dtype other than float32/float64.
+    InsufficientMemoryError
+        When a step's planned working set does not fit (raised before it allocates).
+    Cancelled
+        When ``progress`` asked to stop.
+    """
+    a = check_array(array)
+    eps = check_eps(eps)
+    perm = check_order(order, a.ndim)
+    cdtype = np.dtype(dtype)
+    if cdtype not in (np.dtype(np.float32), np.dtype(np.float64)):
+        raise ValueError(f"dtype must be float32 or float64, got {cdtype}")
+    if max_rank is not None:
+        if int(max_rank) != max_rank or max_rank < 1:
+            raise ValueError(f"max_rank must be a positive integer or None, got {max_rank!r}")
+        max_rank = int(max_rank)
+    if budget not in ("adaptive", "uniform"):
+        raise ValueError(f"budget must be 'adaptive' or 'uniform', got {budget!r}")
+    if a.dtype == np.bool_:
+        a = a.view(np.uint8)
+
+    view = a.transpose(perm)  # strided view: no permuted copy
+    dims = view.shape
+    nd = len(dims)
+    # plan the first step from the shapes: blocks, the first C matrix (worst case rank n0)
+    first_rows = dims[0]
+    first_cols = int(np.prod(dims[1:], dtype=np.int64))
+    r1_max = min(first_rows, first_cols, max_rank or first_rows)
+    check_memory(r1_max * first_cols * cdtype.itemsize + 3 * _BLOCK_ELEMS * cdtype.itemsize,
+                 f"TT-SVD of a {a.shape} {a.dtype} array")
+
+    report(progress, 0.0, "TT-SVD: starting")
+    mat = _Matrix(view if nd > 1 else view.reshape(dims[0], 1))
+    norm2: float | None = None  # ||A||^2, measured during the first Gram pass
+    log.info("TT-SVD of %s (%s), order %s, eps %g, budget %s", a.shape, a.dtype, perm, eps,
+             budget)
+
+    cores: list[np.ndarray] = []
+    methods: list[str] = []
+    spent = 0.0
+    capped_any = False
+    r_prev = 1
+    cur_norm2: float | None = None
+    n_steps = nd - 1
+    for k in range(n_steps):
+        if norm2 is None:
+            rel = eps * eps / n_steps  # both budgets give the first step this share
+        else:
+            allowance = _step_allowance(eps * eps * norm2, spent, k, n_steps, budget)
+            rel = allowance / cur_norm2 if cur_norm2 else 1.0
+        label = f"TT-SVD step {k + 1}/{n_steps}"
+        sub = None
+        if progress is not None:
+            lo, hi = _step_fraction(dims, k)
+
+            def sub(f: float, msg: str, lo: float = lo, hi: float = hi) -> object:
+                return progress(lo + (hi - lo) * f, msg)
+        tr = _truncate(mat, cur_norm2, rel, max_rank, cdtype, sub, label)
+        if norm2 is None:
+            norm2 = tr.norm2
+        r = tr.u.shape[1]
+        cores.append(tr.u.reshape(r_prev, dims[k], r))
+        methods.append(tr.method)
+        spent += tr.discarded
+        capped_any |= tr.capped
+        log.debug("%s: rank %d, discarded %.4g (%.3g of the step's budget, %s)", label, r,
+                  tr.discarded, tr.discarded / max(rel * tr.norm2, 1e-300), tr.method)
+        cur_norm2 = tr.c_norm2
+        if k + 1 < n_steps:
+            mat = _Matrix(tr.c.reshape(r * dims[k + 1], -1))
+        else:
+            cores.append(tr.c.reshape(r, dims[k + 1], 1))
+        r_prev = r
+        del tr
+    if nd == 1:
+        cores.append(np.ascontiguousarray(view, dtype=cdtype).reshape(1, dims[0], 1))
+        methods.append("none")
+        norm2 = _sq_norm(cores[0])
+    assert norm2 is not None
+    report(progress, 1.0, "TT-SVD: done")
+    error = math.sqrt(spent / norm2) if norm2 > 0 else 0.0
+    return TensorTrain(cores, perm, error=error, norm=math.sqrt(norm2), rank_capped=capped_any,
+                       eps=eps, methods=tuple(methods))
+
+
+def _step_fraction(dims: Sequence[int], k: int) -> tuple[float, float]:
+    """Share of the progress range for step ``k`` from a worst-case work model."""
+    work = []
+    r = 1
+    size = int(np.prod(dims, dtype=np.float64))
+    for j in range(len(dims) - 1):
+        m = r * dims[j]
+        n = max(1, size // m)
+        s = min(m, n)
+        work.append(float(m) * n * s + float(s) ** 3)
+        r = s
+        size = r * n
+    tot = sum(work) or 1.0
+    lo = sum(work[:k]) / tot
+    return lo, lo + work[k] / tot
+
+
+# --------------------------------------------------------------------------
+# the TensorTrain value object
+# --------------------------------------------------------------------------
+
+
+def _chain_plan(shapes: Sequence[tuple[int, int, int]]) -> list[list[int]]:
+    """Optimal pairwise contraction order of a chain of 3-d blocks ``(r_in, P, r_out)``.
+
+    Interval dynamic programming over the matrix-chain recurrence; returns the
+    split table ``split[i][j]``.
+    """
+    k = len(shapes)
+    cost = [[0.0] * k for _ in range(k)]
+    split = [[0] * k for _ in range(k)]
+    prod = [[1.0] * k for _ in range(k)]
+    for i in range(k):
+        prod[i][i] = float(shapes[i][1])
+        for j in range(i + 1, k):
+            prod[i][j] = prod[i][j - 1] * shapes[j][1]
+    for length in range(1, k):
+        for i in range(k - length):
+            j = i + length
+            best, arg = math.inf, i
+            for s in range(i, j):
+                c = (cost[i][s] + cost[s + 1][j]
+                     + shapes[i][0] * prod[i][s] * shapes[s][2] * prod[s + 1][j] * shapes[j][2])
+                if c < best:
+                    best, arg = c, s
+            cost[i][j], split[i][j] = best, arg
+    return split
+
+
+def _contract_chain(blocks: Sequence[np.ndarray]) -> np.ndarray:
+    """Contract 3-d blocks ``(r_in, P, r_out)`` along their bonds in the cheapest order."""
+    split = _chain_plan([b.shape for b in blocks])
+
+    def rec(i: int, j: int) -> np.ndarray:
+        if i == j:
+            return blocks[i]
+        s = split[i][j]
+        left, right = rec(i, s), rec(s + 1, j)
+        a, p1, b = left.shape
+        _, p2, c = right.shape
+        out = left.reshape(a * p1, b) @ right.reshape(b, p2 * c)
+        return out.reshape(a, p1 * p2, c)
+
+    return rec(0, len(blocks) - 1)
+
+
+def _grouped_apply(v: np.ndarray, core: np.ndarray, ix: np.ndarray) -> np.ndarray:
+    """Row ``m`` of the result is ``v[m] @ core[:, ix[m], :]``: one GEMM per distinct index."""
+    mrows = v.shape[0]
+    s = core.shape[2]
+    out = np.empty((mrows, s), dtype=np.result_type(v.dtype, core.dtype))
+    if mrows == 0:
+        return out
+    perm = np.argsort(ix, kind="stable")
+    sorted_ix = ix[perm]
+    cuts = np.flatnonzero(np.diff(sorted_ix)) + 1
+    starts = np.concatenate(([0], cuts))
+    stops = np.concatenate((cuts, [mrows]))
+    vs = v[perm]
+    res = np.empty_like(out)
+    for a, b in zip(starts.tolist(), stops.tolist(), strict=True):
+        res[a:b] = vs[a:b] @ core[:, sorted_ix[a], :]
+    out[perm] = res
+    return out
+
+
+class TensorTrain(Decomposition):
+    """A tensor in tensor-train format, with the mode order it was compressed in.
+
+    Parameters
+    ----------
+    cores
+        ``N`` arrays of shape ``(R_k, I_k, R_{k+1})`` with ``R_0 = R_N = 1``, in
+        TT order (core ``k`` belongs to tensor axis ``order[k]``).
+    order
+        The mode order (default identity).
+    error
+        Relative error with respect to the original tensor (see :attr:`error`).
+    error_exact
+        Whether ``error`` is exact (TT-SVD) or an upper bound (after rounding).
+    norm
+        ``||A||_F`` of the original tensor, if known.
+    rank_capped
+        Whether a rank cap bound (the error may exceed the requested eps).
+    storage_error
+        What a cast to a lower-precision storage dtype added (see :meth:`astype`).
+    eps
+        The tolerance that was requested.
+    methods
+        Factorisation used per TT-SVD step (``"gram32"``, ``"gram64"``, ``"svd64"``).
+
+    Attributes
+    ----------
+    error : float or None
+        ``||A - TT|| / ||A||`` for the cores as held before any storage cast.
+        After :func:`tt_svd` it is exact (the root of the summed discarded
+        energies; the left cores are orthonormal so nothing else contributes).
+        After :meth:`round` it is an **upper bound**, ``e1 + e2 ||TT1|| / ||A||``
+        by the triangle inequality (``e1`` the error before rounding, ``e2`` the
+        exact rounding error relative to the rounded TT): the two error tensors
+        are not orthogonal in general, so neither their Pythagorean sum
+        ``sqrt(e1^2 + e2^2)`` nor any other cheap formula is exact; then
+        ``error_exact`` is ``False``.
+    rounding_error : float
+        Exact ``||TT_before - TT_after|| / ||TT_before||`` of the last
+        :meth:`round` (0 for a TT straight from :func:`tt_svd`).
+    storage_error : float
+        ``||TT_stored - TT|| / ||A||`` measured exactly (float64 TT inner
+        products) when :meth:`astype` cast to a lower precision; 0 otherwise.
+        The stored TT's error is at most ``error + storage_error``.
+    """
+
+    method = "tt"
+
+    def __init__(
+        self,
+        cores: Sequence[np.ndarray],
+        order: Sequence[int] | None = None,
+        *,
+        error: float | None = None,
+        error_exact: bool = True,
+        norm: float | None = None,
+        rank_capped: bool = False,
+        storage_error: float = 0.0,
+        rounding_error: float = 0.0,
+        eps: float | None = None,
+        methods: Sequence[str] = (),
+    ) -> None:
+        cores = [np.asarray(c) for c in cores]
+        if not cores:
+            raise ValueError("a tensor train needs at least one core")
+        for k, c in enumerate(cores):
+            if c.ndim != 3:
+                raise ValueError(f"core {k} must be 3-d (R_k, I_k, R_k+1), got shape {c.shape}")
+            if not np.issubdtype(c.dtype, np.floating):
+                raise ValueError(f"core {k} must be floating point, got {c.dtype}")
+        if cores[0].shape[0] != 1 or cores[-1].shape[2] != 1:
+            raise ValueError(
+                f"boundary ranks must be 1, got {cores[0].shape[0]} and {cores[-1].shape[2]}")
+        for k in range(len(cores) - 1):
+            if cores[k].shape[2] != cores[k + 1].shape[0]:
+                raise ValueError(
+                    f"rank mismatch between core {k} {cores[k].shape} and core {k + 1} "
+                    f"{cores[k + 1].shape}")
+        dt = cores[0].dtype
+        if any(c.dtype != dt for c in cores):
+            raise ValueError(f"all cores must share one dtype, got {[str(c.dtype) for c in cores]}")
+        self._order = check_order(order, len(cores))
+        stored = []
+        for c in cores:
+            if c.flags.writeable or not c.flags.c_contiguous:
+                c = np.array(c, order="C", copy=True)  # never alias the caller's arrays
+                c.flags.writeable = False
+            stored.append(c)
+        self._cores = tuple(stored)
+        shape = [0] * len(cores)
+        for k, ax in enumerate(self._order):
+            shape[ax] = int(cores[k].shape[1])
+        self._shape = tuple(shape)
+        self._pos = tuple(self._order.index(ax) for ax in range(len(cores)))
+        self.error = None if error is None else float(error)
+        self.error_exact = bool(error_exact)
+        self.norm = None if norm is None else float(norm)
+        self.rank_capped = bool(rank_capped)
+        self.storage_error = float(storage_error)
+        self.rounding_error = float(rounding_error)
+        self.eps = None if eps is None else float(eps)
+        self.methods = tuple(methods)
+        self._work: tuple[np.ndarray, ...] | None = None
+        self._left_cache: dict[int, np.ndarray] = {}
+        self._right_cache: dict[int, np.ndarray] = {}
+
+    # ---- description ----------------------------------------------------
+
+    @property
+    def shape(self) -> tuple[int, ...]:
+        return self._shape
+
+    @property
+    def order(self) -> tuple[int, ...]:
+        """Mode order: core ``k`` belongs to tensor axis ``order[k]``."""
+        return self._order
+
+    @property
+    def cores(self) -> tuple[np.ndarray, ...]:
+        """The stored cores (read-only), in TT order, shapes ``(R_k, I_k, R_{k+1})``."""
+        return self._cores
+
+    @property
+    def ranks(self) -> tuple[int, ...]:
+        """Bond ranks ``R_1 .. R_{N-1}`` (without the boundary ones), in TT order."""
+        return tuple(int(c.shape[2]) for c in self._cores[:-1])
+
+    @property
+    def dtype(self) -> np.dtype:
+        """Storage dtype of the cores."""
+        return self._cores[0].dtype
+
+    @property
+    def n_params(self) -> int:
+        return int(sum(c.size for c in self._cores))
+
+    def __repr__(self) -> str:
+        err = "?" if self.error is None else f"{self.error:.4g}"
+        return (f"TensorTrain(shape={self.shape}, order={self.order}, ranks={self.ranks}, "
+                f"dtype={self.dtype}, error={err})")
+
+    # ---- compute cores and caches --------------------------------------
+
+    @property
+    def _fcores(self) -> tuple[np.ndarray, ...]:
+        """Cores for computing: float16 storage is upcast to float32 once."""
+        if self._work is None:
+            if self.dtype == np.float16:
+                self._work = tuple(c.astype(np.float32) for c in self._cores)
+            else:
+                self._work = self._cores
+        return self._work
+
+    def _left(self, a: int) -> np.ndarray:
+        """Prefix product of cores ``0..a-1`` as ``(I_0 ... I_{a-1}, R_a)``."""
+        if a == 1:
+            return self._fcores[0][0]
+        got = self._left_cache.get(a)
+        if got is None:
+            prev = self._left(a - 1)
+            core = self._fcores[a - 1]
+            r, n, s = core.shape
+            got = (prev @ core.reshape(r, n * s)).reshape(-1, s)
+            self._left_cache[a] = got
+        return got
+
+    def _right(self, b: int) -> np.ndarray:
+        """Suffix product of cores ``b..N-1`` as ``(R_b, I_b ... I_{N-1})``."""
+        n_cores = len(self._cores)
+        if b == n_cores - 1:
+            return self._fcores[b][:, :, 0]
+        got = self._right_cache.get(b)
+        if got is None:
+            nxt = self._right(b + 1)
+            core = self._fcores[b]
+            r, n, s = core.shape
+            got = (core.reshape(r * n, s) @ nxt).reshape(r, -1)
+            self._right_cache[b] = got
+        return got
+
+    def _split(self, lo: int, hi: int) -> tuple[int, int]:
+        """Cached prefix length ``a <= lo`` and suffix start ``b >= hi`` for random access."""
+        dims = [c.shape[1] for c in self._cores]
+        ranks = [c.shape[0] for c in self._cores] + [1]
+        a, size = 0, 1
+        while a < lo and size * dims[a] * ranks[a + 1] <= _CACHE_ELEMS:
+            size *= dims[a]
+            a += 1
+        n_cores = len(dims)
+        b, size = n_cores, 1
+        while b > max(hi, a) and size * dims[b - 1] * ranks[b - 1] <= _CACHE_ELEMS:
+            size *= dims[b - 1]
+            b -= 1
+        return a, b
+
+    def _eval_tt(self, t: np.ndarray, fibre: int | None = None) -> np.ndarray:
+        """Values (or fibres along TT position ``fibre``) at TT-ordered indices ``t``."""
+        cores = self._fcores
+        n_cores = len(cores)
+        dims = [c.shape[1] for c in cores]
+        mrows = t.shape[0]
+        if mrows == 0:
+            return np.empty((0, dims[fibre]) if fibre is not None else (0,), cores[0].dtype)
+        lo, hi = (fibre, fibre + 1) if fibre is not None else (n_cores, n_cores)
+        a, b = self._split(lo, hi)
+        if a > 0:
+            lin = np.ravel_multi_index(tuple(t[:, :a].T), dims[:a]) if a > 1 else t[:, 0]
+            v = self._left(a)[lin]
+        else:
+            v = np.ones((mrows, 1), dtype=cores[0].dtype)
+        rep = 1
+        for k in range(a, b):
+            core = cores[k]
+            if k == fibre:
+                r, n, s = core.shape
+                v = (v @ core.reshape(r, n * s)).reshape(mrows * n, s)
+                rep = n
+            else:
+                ix = t[:, k] if rep == 1 else np.repeat(t[:, k], rep)
+                v = _grouped_apply(v, core, ix)
+        if b < n_cores:
+            lin = np.ravel_multi_index(tuple(t[:, b:].T), dims[b:]) if b < n_cores - 1 \
+                else t[:, b]
+            w = self._right(b)[:, lin].T  # (M, R_b)
+        else:
+            w = None
+        if fibre is not None:
+            v = v.reshape(mrows, rep, -1)
+            return v[:, :, 0] if w is None else np.einsum("mnr,mr->mn", v, w)
+        return v[:, 0] if w is None else np.einsum("mr,mr->m", v, w)
+
+    # ---- queries -------------------------------------------------------
+
+    def evaluate(self, indices: ArrayLike) -> np.ndarray:
+        """Values at ``M`` multi-indices given in the tensor's own axis order.
+
+        Queries are answered with cached prefix/suffix products (for a BTF in
+        order x, y, c, v, l: the (x, y) and (v, l) halves) and one GEMM per
+        distinct index of each remaining core.
+
+        Parameters
+        ----------
+        indices
+            ``(M, N)`` non-negative integers.
+
+        Returns
+        -------
+        numpy.ndarray
+            ``(M,)`` float32 (float64 for float64 cores).
+        """
+        idx = check_indices(indices, self.shape)
+        return self._eval_tt(idx[:, list(self._order)])
+
+    def fibers(self, indices: ArrayLike, axis: int) -> np.ndarray:
+        """Whole fibres along ``axis`` (e.g. the 3 colours of ``M`` texels) in one call.
+
+        Parameters
+        ----------
+        indices
+            ``(M, N)`` integers in the tensor's axis order; column ``axis`` is ignored.
+        axis
+            Tensor axis kept whole.
+
+        Returns
+        -------
+        numpy.ndarray
+            ``(M, shape[axis])``.
+        """
+        axis = self._check_axis(axis)
+        idx = np.array(indices, copy=True)
+        if idx.ndim == 1 and idx.shape[0] == self.ndim:
+            idx = idx[None, :]
+        if idx.ndim == 2 and idx.shape[1] == self.ndim:
+            idx[:, axis] = 0
+        idx = check_indices(idx, self.shape)
+        return self._eval_tt(idx[:, list(self._order)], fibre=self._pos[axis])
+
+    def slice(self, fixed: Mapping[int, int]) -> np.ndarray:
+        """Decode the sub-tensor with the axes in ``fixed`` held at given indices.
+
+        Parameters
+        ----------
+        fixed
+            ``{axis: index}`` in the tensor's own axes; ``{}`` decodes everything.
+
+        Returns
+        -------
+        numpy.ndarray
+            The free axes in the tensor's own axis order (a 0-d array if all are fixed).
+        """
+        fixed = self._check_fixed(fixed)
+        blocks = []
+        for k, core in enumerate(self._fcores):
+            ax = self._order[k]
+            blocks.append(core[:, fixed[ax]:fixed[ax] + 1, :] if ax in fixed else core)
+        out = _contract_chain(blocks)
+        free_tt = [ax for ax in self._order if ax not in fixed]
+        out = out.reshape([self._shape[ax] for ax in free_tt])
+        perm = sorted(range(len(free_tt)), key=lambda i: free_tt[i])
+        if perm != list(range(len(perm))):
+            check_memory(out.nbytes, f"reordering a decoded {out.shape} block")
+            out = np.ascontiguousarray(out.transpose(perm))
+        return out
+
+    def _check_axis(self, axis: int) -> int:
+        try:
+            ax = int(axis)
+        except (TypeError, ValueError):
+            raise ValueError(f"axis must be an integer, got {axis!r}") from None
+        if not 0 <= ax < self.ndim:
+            raise ValueError(f"axis {axis} out of range for a {self.ndim}-mode tensor")
+        return ax
+
+    def _check_fixed(self, fixed: Mapping[int, int]) -> dict[int, int]:
+        if not isinstance(fixed, Mapping):
+            raise ValueError(f"fixed must be a mapping {{axis: index}}, got {fixed!r}")
+        out: dict[int, int] = {}
+        for ax, ix in fixed.items():
+            ax = self._check_axis(ax)
+            if int(ix) != ix:
+                raise ValueError(f"index for axis {ax} must be an integer, got {ix!r}")
+            ix = int(ix)
+            if not 0 <= ix < self._shape[ax]:
+                raise IndexError(
+                    f"index {ix} out of range for axis {ax} of size {self._shape[ax]}")
+            out[ax] = ix
+        return out
+
+    # ---- accounting ----------------------------------------------------
+
+    def ops_per_texel(self, colour_axis: int | None = 2, *,
+                      convention: Literal["paper", "minimal"] = "paper") -> int:
+        """Sums plus products to decode one texel with all its colours (seed paper, Sec. 3.2).
+
+        The count follows the paper's vector-matrix chain: the row vector of the
+        cores before the colour core (``(2 R_i - 1) R_{i+1}`` per product, ``R_i``
+        products and ``R_i - 1`` sums for each of the ``R_{i+1}`` outputs), the
+        column vector of the cores after it (the same count from the right), the
+        colour core applied to the left vector once per colour
+        (``C (2 R_k - 1) R_{k+1}``) and the final contraction with the right
+        vector. ``convention="paper"`` counts that final step as a ``C x C``
+        product, ``C^2 (2 R_{k+1} - 1)``, which reproduces every TT operation
+        count of the paper's Table 1 exactly; ``"minimal"`` counts the ``C`` dot
+        products actually needed, ``C (2 R_{k+1} - 1)``.
+
+        Parameters
+        ----------
+        colour_axis
+            Tensor axis holding the colours; ``None`` counts a single value
+            (``sum (R_i - 1) R_{i+1}`` sums and ``sum R_i R_{i+1}`` products).
+        convention
+            ``"paper"`` or ``"minimal"`` (see above).
+        """
+        ranks = [c.shape[0] for c in self._cores] + [1]
+        n_cores = len(self._cores)
+
+        def chain(lo: int, hi: int) -> int:  # row vector from core lo through core hi-1
+            return sum((2 * ranks[i] - 1) * ranks[i + 1] for i in range(lo + 1, hi))
+
+        if colour_axis is None:
+            return chain(0, n_cores)
+        ax = self._check_axis(colour_axis)
+        k = self._pos[ax]
+        colours = self._cores[k].shape[1]
+        left = chain(0, k)
+        right = sum(ranks[i] * (2 * ranks[i + 1] - 1) for i in range(k + 1, n_cores - 1))
+        middle = colours * (2 * ranks[k] - 1) * ranks[k + 1] if k > 0 else 0
+        if k < n_cores - 1:
+            final = (colours * colours if convention == "paper" else colours) \
+                * (2 * ranks[k + 1] - 1)
+        else:
+            final = 0
+        return int(left + right + middle + final)
+
+    # ---- norms and inner products --------------------------------------
+
+    def dot(self, other: TensorTrain) -> float:
+        """Inner product ``<self, other>`` of two TTs of the same shape and order (float64)."""
+        if other.shape != self.shape or other.order != self.order:
+            raise ValueError(
+                f"inner product needs equal shape and order, got {self.shape}/{self.order} "
+                f"and {other.shape}/{other.order}")
+        z = np.ones((1, 1))
+        for g, h in zip(self._fcores, other._fcores, strict=True):
+            w = np.tensordot(z, h.astype(np.float64), axes=(1, 0))  # (ra, n, sb)
+            z = np.tensordot(g.astype(np.float64), w, axes=([0, 1], [0, 1]))  # (sa, sb)
+        return float(z[0, 0])
+
+    def frobenius_norm(self) -> float:
+        """``||TT||_F`` computed from the cores (float64)."""
+        return math.sqrt(max(0.0, self.dot(self)))
+
+    # ---- rounding ------------------------------------------------------
+
+    def round(self, eps: float | None = None, max_rank: int | None = None, *,
+              budget: Budget = "adaptive",
+              relative_to: Literal["self", "original"] = "self",
+              progress: ProgressCallback | None = None) -> TensorTrain:
+        """Recompress to a looser tolerance or lower rank cap, without the dense tensor.
+
+        Orthogonalises right-to-left (QR), then truncates left-to-right with the
+        same budget rules as :func:`tt_svd`, in float64. Ranks never increase.
+
+        Parameters
+        ----------
+        eps
+            Tolerance (default 0: only exact rank deficiency is removed).
+            ``relative_to="self"``: ``||TT - TT_new|| <= eps ||TT||``.
+            ``relative_to="original"``: the bound on the error against the
+            original tensor, ``error + ||TT - TT_new|| / ||A|| <= eps`` (needs
+            ``error`` and ``norm``; ``eps`` must not be below ``error``).
+        max_rank
+            Optional cap on every rank (``rank_capped`` is set when it binds).
+        budget
+            ``"adaptive"`` or ``"uniform"``, as in :func:`tt_svd`.
+        relative_to
+            What ``eps`` is measured against (see above).
+        progress
+            Optional progress callback (cancellable).
+
+        Returns
+        -------
+        TensorTrain
+            A new TT in the same dtype as the cores; see :attr:`error` for how the
+            error composes (an upper bound afterwards).
+        """
+        eps = check_eps(0.0 if eps is None else eps)
+        if max_rank is not None and (int(max_rank) != max_rank or max_rank < 1):
+            raise ValueError(f"max_rank must be a positive integer or None, got {max_rank!r}")
+        if budget not in ("adaptive", "uniform"):
+            raise ValueError(f"budget must be 'adaptive' or 'uniform', got {budget!r}")
+        cores = [c.astype(np.float64) for c in self._fcores]
+        n_cores = len(cores)
+        # right-to-left orthogonalisation
+        for k in range(n_cores - 1, 0, -1):
+            r, n, s = cores[k].shape
+            q, rr = np.linalg.qr(cores[k].reshape(r, n * s).T)
+            cores[k] = q.T.reshape(-1, n, s)
+            cores[k - 1] = np.tensordot(cores[k - 1], rr.T, axes=(2, 0))
+            report(progress, 0.3 * (n_cores - k) / n_cores, "TT rounding: orthogonalising")
+        norm2 = _sq_norm(cores[0])
+        if relative_to == "original":
+            if self.error is None or self.norm is None:
+                raise ValueError("relative_to='original' needs a TT with known error and norm")
+            if eps < self.error:
+                raise ValueError(
+                    f"eps {eps:g} is below this TT's error {self.error:g} against the original; "
+                    "a rounding cannot reduce the error")
+            allowed = (eps - self.error) * self.norm
+            total = allowed * allowed
+        elif relative_to == "self":
+            total = eps * eps * norm2
+        else:
+            raise ValueError(f"relative_to must be 'self' or 'original', got {relative_to!r}")
+        spent = 0.0
+        capped = False
+        dt = np.dtype(np.float64)
+        for k in range(n_cores - 1):
+            r, n, s = cores[k].shape
+            allowance = _step_allowance(total, spent, k, n_cores - 1, budget)
+            cur = _sq_norm(cores[k])
+            mat = _Matrix(cores[k].reshape(r * n, s))
+            tr = _truncate(mat, cur, allowance / cur if cur else 1.0, max_rank, dt, None,
+                           f"TT rounding step {k + 1}")
+            new_r = tr.u.shape[1]
+            cores[k] = tr.u.reshape(r, n, new_r)
+            cores[k + 1] = np.tensordot(tr.c, cores[k + 1], axes=(1, 0))
+            spent += tr.discarded
+            capped |= tr.capped
+            report(progress, 0.3 + 0.7 * (k + 1) / n_cores, "TT rounding")
+        e_round = math.sqrt(spent / norm2) if norm2 > 0 else 0.0
+        # ranks never increase: a QR can only keep or lower them, truncation too
+        out_dtype = self._fcores[0].dtype
+        new_cores = [c.astype(out_dtype) for c in cores]
+        if self.error is None:
+            error = None
+        elif self.norm and spent > 0:
+            error = self.error + math.sqrt(spent) / self.norm
+        else:
+            error = self.error
+        exact = self.error_exact and spent == 0.0
+        report(progress, 1.0, "TT rounding: done")
+        return TensorTrain(new_cores, self._order, error=error, error_exact=exact,
+                           norm=self.norm, rank_capped=self.rank_capped or capped,
+                           rounding_error=e_round, eps=eps if relative_to == "original"
+                           else self.eps, methods=self.methods)
+
+    # ---- storage -------------------------------------------------------
+
+    def astype(self, dtype: DTypeLike) -> TensorTrain:
+        """A copy with cores stored as ``dtype`` (float16, float32 or float64).
+
+        For float16 the cores are first rescaled by powers of two (exact, the
+        product of the scales is 1) so every core has about the same largest
+        magnitude: a TT-SVD leaves the whole norm of the tensor in the last core
+        (``~1e7`` for a full BTF), far beyond float16's 65504, while the
+        orthonormal cores hold values below 1. ``storage_error`` of the copy is
+        ``||TT_cast - TT|| / ||A||``, measured exactly with float64 inner
+        products (relative to ``||TT||`` when ``norm`` is unknown).
+
+        Raises
+        ------
+        ValueError
+            For other dtypes, or if a balanced core still cannot be represented.
+        """
+        dt = np.dtype(dtype)
+        if dt not in (np.dtype(np.float16), np.dtype(np.float32), np.dtype(np.float64)):
+            raise ValueError(f"storage dtype must be float16, float32 or float64, got {dt}")
+        src = self._fcores
+        if dt == np.float16:
+            maxes = [float(np.max(np.abs(c))) for c in src]
+            if min(maxes) == 0.0:
+                scaled = list(src)
+            else:
+                logs = np.log2(maxes)
+                target = float(np.mean(logs))
+                exps = [int(round(target - lg)) for lg in logs]
+                exps[-1] -= sum(exps)  # product of scales is exactly 1
+                scaled = [np.ldexp(c, e) for c, e in zip(src, exps, strict=True)]
+            top = max(float(np.max(np.abs(c))) for c in scaled)
+            if top > _FLOAT16_MAX:
+                raise ValueError(
+                    f"cores cannot be stored as float16: balanced magnitude {top:.3g} exceeds "
+                    f"{_FLOAT16_MAX}; store float32")
+            new = [c.astype(np.float16) for c in scaled]
+        else:
+            new = [c.astype(dt) for c in src]
+        out = TensorTrain(new, self._order, error=self.error, error_exact=self.error_exact,
+                          norm=self.norm, rank_capped=self.rank_capped,
+                          storage_error=self.storage_error, rounding_error=self.rounding_error,
+                          eps=self.eps, methods=self.methods)
+        if dt.itemsize < self.dtype.itemsize:
+            diff2 = self.dot(self) - 2.0 * self.dot(out) + out.dot(out)
+            ref = self.norm if self.norm else self.frobenius_norm()
+            added = math.sqrt(max(0.0, diff2)) / ref if ref else 0.0
+            out.storage_error = self.storage_error + added
+        return out
+
+    def to_arrays(self) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+        """Metadata (shape, order, ranks, dtype, errors, norm) and arrays ``core_0..core_{N-1}``."""
+        meta: dict[str, Any] = {
+            "method": self.method,
+            "shape": list(self.shape),
+            "order": list(self.order),
+            "ranks": list(self.ranks),
+            "dtype": str(self.dtype),
+            "error": self.error,
+            "error_exact": self.error_exact,
+            "norm": self.norm,
+            "rank_capped": self.rank_capped,
+            "storage_error": self.storage_error,
+            "rounding_error": self.rounding_error,
+            "eps": self.eps,
+            "methods": list(self.methods),
+        }
+        arrays = {f"core_{k}": c for k, c in enumerate(self._cores)}
+        return meta, arrays
+
+    @classmethod
+    def from_arrays(cls, meta: Mapping[str, Any], arrays: Mapping[str, np.ndarray]
+                    ) -> TensorTrain:
+        """Rebuild from :meth:`to_arrays` output, checking every shape against ``meta``.
+
+        Raises
+        ------
+        ValueError
+            When a field is missing or a core's shape, dtype or values disagree with ``meta``.
+        """
+        try:
+            shape = tuple(int(s) for s in meta["shape"])
+            order = check_order(meta["order"], len(shape))
+            ranks = tuple(int(r) for r in meta["ranks"])
+            dtype = np.dtype(meta["dtype"])
+        except KeyError as exc:
+            raise ValueError(f"TT metadata lacks the field {exc.args[0]!r}") from None
+        except TypeError as exc:
+            raise ValueError(f"TT metadata malformed: {exc}") from None
+        if meta.get("method", "tt") != "tt":
+            raise ValueError(f"metadata is for method {meta.get('method')!r}, not 'tt'")
+        n = len(shape)
+        if len(ranks) != n - 1:
+            raise ValueError(f"{n} modes need {n - 1} ranks, metadata has {len(ranks)}")
+        full_ranks = (1,) + ranks + (1,)
+        cores = []
+        for k in range(n):
+            name = f"core_{k}"
+            if name not in arrays:
+                raise ValueError(f"array {name!r} is missing")
+            c = np.asarray(arrays[name])
+            want = (full_ranks[k], shape[order[k]], full_ranks[k + 1])
+            if c.shape != want:
+                raise ValueError(f"{name} has shape {c.shape}, metadata implies {want}")
+            if c.dtype != dtype:
+                raise ValueError(f"{name} has dtype {c.dtype}, metadata says {dtype}")
+            if not np.isfinite(c).all():
+                raise ValueError(f"{name} holds NaN or Inf values")
+            cores.append(c)
+        extra = sorted(set(arrays) - {f"core_{k}" for k in range(n)})
+        if extra:
+            raise ValueError(f"unexpected arrays for a {n}-mode TT: {extra}")
+
+        def opt(key: str) -> float | None:
+            v = meta.get(key)
+            return None if v is None else float(v)
+
+        return cls(cores, order, error=opt("error"),
+                   error_exact=bool(meta.get("error_exact", True)), norm=opt("norm"),
+                   rank_capped=bool(meta.get("rank_capped", False)),
+                   storage_error=float(meta.get("storage_error") or 0.0),
+                   rounding_error=float(meta.get("rounding_error") or 0.0), eps=opt("eps"),
+                   methods=tuple(meta.get("methods", ())))
+
