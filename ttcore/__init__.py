@@ -4,7 +4,7 @@ numpy/scipy only: this package never imports a GUI or plotting library.
 """
 
 from ._validate import InsufficientMemoryError
-from .decompositions import Decomposition
+from .decompositions import Decomposition, Tucker, tucker
 from .progress import Cancelled, ProgressCallback
 
 __all__ = [
@@ -12,6 +12,8 @@ __all__ = [
     "Decomposition",
     "InsufficientMemoryError",
     "ProgressCallback",
+    "Tucker",
+    "tucker",
 ]
 
 __version__ = "0.1.0"

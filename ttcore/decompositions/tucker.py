@@ -1,0 +1,835 @@
+"""Tucker / N-SVD decomposition (sequentially truncated HOSVD + HOOI), the seed paper's baseline.
+
+A Tucker tensor is a dense core ``G`` of shape ``(R_1, ..., R_N)`` and one factor
+matrix ``U_n`` of shape ``(I_n, R_n)`` per mode::
+
+    A(i_1, ..., i_N) ~= sum_{r_1..r_N} G(r_1, ..., r_N) U_1(i_1, r_1) ... U_N(i_N, r_N)
+
+How it is computed (built for the full-size 1.29e9-value uint8 BTF on 2 cores):
+
+- The input is never converted as a whole: every pass over the input reads it in
+  blocks of a few million values, converts each block to the working dtype
+  (float32, or float64 for float64 input or tight ``eps``) and feeds BLAS.
+- The leading subspace of a mode comes from its Gram matrix ``A_(n) A_(n)^T``
+  (only ``I_n x I_n``), accumulated block by block with ``syrk`` into float64,
+  then ``eigh`` in float64. No SVD of a wide unfolding is ever formed.
+- Initialisation is the sequentially truncated HOSVD (ST-HOSVD): the modes are
+  truncated one after the other, each on the tensor already projected on the
+  previous modes, so every later Gram is cheap. With ``eps`` the discarded
+  energy of each step is budgeted (unused budget carries forward), which
+  guarantees ``||A - A~|| <= eps ||A||``.
+- Each HOOI iteration updates the factors one mode at a time; for mode ``n``
+  all *other* modes are projected first (largest reduction first), so the Gram
+  is formed on a small tensor. The running projection is reused by the next
+  mode, so an iteration reads the input only twice and its last step yields the
+  core.
+- The error is measured exactly, in float64: for orthonormal factors
+  ``||A - A~||^2 = ||A||^2 - ||G||^2``. An iteration that would increase it
+  (floating-point noise at convergence) is rejected, so
+  ``errors_per_iteration`` never increases.
+- A mode whose rank equals its size (the colour mode at rank 3) gets the
+  identity factor and is never projected.
+- The working set is planned from the shapes before anything is allocated and
+  a job that would not fit is refused with :class:`~ttcore.InsufficientMemoryError`.
+- ``progress`` is called after every block, so cancellation takes effect
+  within a fraction of a second even inside a full-size pass.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import warnings
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+import scipy.linalg.blas as blas
+from numpy.typing import ArrayLike, DTypeLike
+
+from .._validate import check_array, check_eps, check_indices, check_memory
+from ..progress import ProgressCallback, report, scaled
+from .base import Decomposition
+
+__all__ = ["Tucker", "paper_ranks", "plan_memory", "tucker"]
+
+log = logging.getLogger(__name__)
+
+#: Values per block when streaming over a large tensor (32 MB of float64).
+BLOCK_VALUES = 1 << 22
+
+#: Below this ``eps`` the work is done in float64: a float32 Gram cannot resolve
+#: discarded energies under about 1e-6 of the total.
+FLOAT64_EPS = 3e-3
+
+
+# ---------------------------------------------------------------------------
+# streaming kernels
+# ---------------------------------------------------------------------------
+
+
+def _blocks(a: int, n: int, b: int, budget: int = BLOCK_VALUES):
+    """Yield ``(a0, a1, b0, b1)`` covering an ``(a, n, b)`` array with blocks of <= budget values.
+
+    Every block holds whole mode-``n`` fibres.
+    """
+    if n * b <= budget:
+        ka = max(1, budget // (n * b))
+        for a0 in range(0, a, ka):
+            yield a0, min(a, a0 + ka), 0, b
+    else:
+        kb = max(1, budget // n)
+        for a0 in range(a):
+            for b0 in range(0, b, kb):
+                yield a0, a0 + 1, b0, min(b, b0 + kb)
+
+
+def _n_blocks(a: int, n: int, b: int, budget: int = BLOCK_VALUES) -> int:
+    if n * b <= budget:
+        return -(-a // max(1, budget // (n * b)))
+    return a * -(-b // max(1, budget // n))
+
+
+def _as3(t: np.ndarray, mode: int) -> tuple[np.ndarray, int, int, int]:
+    """View ``t`` (C-contiguous) as ``(a, I_mode, b)``."""
+    a = math.prod(t.shape[:mode])
+    b = math.prod(t.shape[mode + 1:])
+    return t.reshape(a, t.shape[mode], b), a, t.shape[mode], b
+
+
+def _syrk_add(g: np.ndarray, m: np.ndarray) -> None:
+    """``g += m @ m.T`` (upper triangle) with BLAS syrk, no copy of ``m`` when avoidable."""
+    f = blas.dsyrk if m.dtype == np.float64 else blas.ssyrk
+    if m.flags.c_contiguous:
+        part = f(1.0, m.T, trans=1)
+    elif m.flags.f_contiguous:
+        part = f(1.0, m, trans=0)
+    else:
+        part = f(1.0, np.ascontiguousarray(m).T, trans=1)
+    g += part
+
+
+def _gram(t: np.ndarray, mode: int, work: np.dtype, progress: ProgressCallback | None,
+          what: str) -> np.ndarray:
+    """Mode-``mode`` Gram matrix ``T_(mode) T_(mode)^T`` in float64, streaming over ``t``."""
+    t3, a, n, b = _as3(t, mode)
+    g = np.zeros((n, n), dtype=np.float64)
+    total = _n_blocks(a, n, b)
+    for k, (a0, a1, b0, b1) in enumerate(_blocks(a, n, b)):
+        x = t3[a0:a1, :, b0:b1]
+        if a1 - a0 == 1:
+            m = x[0].astype(work, copy=False)
+        elif b1 - b0 == 1:
+            m = x[:, :, 0].astype(work, copy=False).T
+        else:
+            m = x.astype(work, copy=False).transpose(1, 0, 2).reshape(n, -1)
+        _syrk_add(g, m)
+        report(progress, (k + 1) / total, what)
+    return np.triu(g) + np.triu(g, 1).T
+
+
+def _ttm(t: np.ndarray, mode: int, u: np.ndarray, work: np.dtype,
+         progress: ProgressCallback | None, what: str) -> np.ndarray:
+    """``t x_mode u^T``: project mode ``mode`` of ``t`` on the columns of ``u`` (``I x R``)."""
+    t3, a, n, b = _as3(t, mode)
+    r = u.shape[1]
+    shape = t.shape[:mode] + (r,) + t.shape[mode + 1:]
+    out = np.empty(shape, dtype=work)
+    o3 = out.reshape(a, r, b)
+    ut = np.ascontiguousarray(u.T, dtype=work)
+    uw = np.ascontiguousarray(u, dtype=work)
+    total = _n_blocks(a, n, b)
+    for k, (a0, a1, b0, b1) in enumerate(_blocks(a, n, b)):
+        x = t3[a0:a1, :, b0:b1].astype(work, copy=False)
+        kb = b1 - b0
+        if kb >= 256 or a1 - a0 == 1:
+            o3[a0:a1, :, b0:b1] = np.matmul(ut, x)
+        else:
+            y = x.transpose(0, 2, 1).reshape(-1, n) @ uw
+            o3[a0:a1, :, b0:b1] = y.reshape(a1 - a0, kb, r).transpose(0, 2, 1)
+        report(progress, (k + 1) / total, what)
+    return out
+
+
+def _sq_norm(t: np.ndarray, progress: ProgressCallback | None = None) -> float:
+    """``||t||^2`` accumulated in float64, block by block."""
+    flat = t.reshape(-1)
+    total = 0.0
+    nblk = -(-flat.size // BLOCK_VALUES)
+    for k, s in enumerate(range(0, flat.size, BLOCK_VALUES)):
+        p = flat[s:s + BLOCK_VALUES].astype(np.float64)
+        total += float(np.dot(p, p))
+        report(progress, (k + 1) / nblk, "measuring ||A||")
+    return total
+
+
+def _leading(g: np.ndarray, rank: int) -> tuple[np.ndarray, np.ndarray]:
+    """Leading ``rank`` eigenvectors of a symmetric PSD matrix, and all eigenvalues (descending)."""
+    w, v = np.linalg.eigh(g)
+    w, v = w[::-1], v[:, ::-1]
+    return np.ascontiguousarray(v[:, :rank]), np.maximum(w, 0.0)
+
+
+# ---------------------------------------------------------------------------
+# argument handling and planning
+# ---------------------------------------------------------------------------
+
+
+def _clip_ranks(ranks: int | Sequence[int], shape: tuple[int, ...]) -> tuple[int, ...]:
+    n = len(shape)
+    if isinstance(ranks, (int, np.integer)):
+        req = (int(ranks),) * n
+    else:
+        try:
+            req = tuple(int(r) for r in ranks)
+        except (TypeError, ValueError):
+            raise ValueError(f"ranks must be an int or {n} ints, got {ranks!r}") from None
+        if len(req) != n or any(int(r) != r for r in ranks):
+            raise ValueError(f"ranks must be an int or {n} ints (one per mode), got {ranks!r}")
+    if any(r < 1 for r in req):
+        raise ValueError(f"every rank must be >= 1, got {req}")
+    total = math.prod(shape)
+    clipped = tuple(min(r, i, total // i) for r, i in zip(req, shape))
+    if clipped != req:
+        warnings.warn(
+            f"ranks {req} exceed what the {shape} tensor allows; clipped to {clipped}",
+            UserWarning, stacklevel=3)
+    return clipped
+
+
+def _work_dtype(array: np.ndarray, eps: float | None) -> np.dtype:
+    wide_int = np.issubdtype(array.dtype, np.integer) and array.dtype.itemsize >= 4
+    if array.dtype == np.float64 or wide_int or (eps is not None and eps < FLOAT64_EPS):
+        return np.dtype(np.float64)
+    return np.dtype(np.float32)
+
+
+def _reduction_order(shape: Sequence[int], ranks: Sequence[int]) -> list[int]:
+    """Modes that need a factor (rank < size), largest size reduction first."""
+    active = [n for n in range(len(shape)) if ranks[n] < shape[n]]
+    return sorted(active, key=lambda n: (-shape[n] / ranks[n], n))
+
+
+def plan_memory(shape: Sequence[int], ranks: Sequence[int], iters: int = 3,
+                itemsize: int = 4) -> int:
+    """Peak bytes :func:`tucker` allocates for given ranks (the input itself not counted).
+
+    Simulates the ST-HOSVD and HOOI steps: at any time the running projection,
+    the one being built from it, one block and the Gram matrices are alive.
+
+    Parameters
+    ----------
+    shape, ranks
+        Tensor shape and (clipped) Tucker ranks.
+    iters
+        HOOI iterations (0: ST-HOSVD only).
+    itemsize
+        Bytes per value of the working dtype (4 for float32, 8 for float64).
+
+    Returns
+    -------
+    int
+        Estimated peak working set in bytes.
+    """
+    shape, ranks = tuple(shape), tuple(ranks)
+    order = _reduction_order(shape, ranks)
+    size = math.prod(shape)
+
+    def chain(start: float, modes: Sequence[int]) -> float:
+        """Peak of our arrays while projecting ``start`` values along ``modes`` one by one."""
+        peak, cur, first = 0.0, start, True
+        for m in modes:
+            nxt = cur * ranks[m] / shape[m]
+            peak = max(peak, (0.0 if first else cur) + nxt)
+            cur, first = nxt, False
+        return peak
+
+    # ST-HOSVD: T_k -> T_{k+1}; the input (T_0) is not ours.
+    peak = chain(size, order)
+    if iters:  # every iteration has the same peak; the previous core stays alive
+        held_core = math.prod(ranks)
+        cur = float(size)
+        for k, n in enumerate(order):
+            held = cur if k else 0.0
+            peak = max(peak, held_core + held + chain(cur, order[k + 1:]))
+            cur = cur * ranks[n] / shape[n]
+            peak = max(peak, held_core + held + cur)
+    return int(peak * itemsize) + _fixed_overhead(shape)
+
+
+def _fixed_overhead(shape: Sequence[int]) -> int:
+    """Bytes of the per-block temporaries and the Gram matrices."""
+    return 3 * BLOCK_VALUES * 8 + sum(8 * 3 * i * i for i in shape)
+
+
+# ---------------------------------------------------------------------------
+# the decomposition
+# ---------------------------------------------------------------------------
+
+
+def tucker(
+    array: ArrayLike,
+    ranks: int | Sequence[int] | None = None,
+    eps: float | None = None,
+    iters: int = 3,
+    progress: ProgressCallback | None = None,
+    tol: float | None = None,
+) -> Tucker:
+    """Tucker (N-SVD) decomposition by ST-HOSVD initialisation and HOOI iterations.
+
+    Parameters
+    ----------
+    array
+        Dense tensor of any real dtype; uint8 and float16 inputs are read in
+        blocks and never converted as a whole. Not copied when C-contiguous.
+    ranks
+        Per-mode ranks (an int for all modes, or one int per mode). Ranks larger
+        than a mode (or than the product of the other modes) are clipped with a
+        warning. Give exactly one of ``ranks`` and ``eps``.
+    eps
+        Relative tolerance in [0, 1): the ranks are chosen by the sequentially
+        truncated HOSVD so that ``||A - A~||_F <= eps ||A||_F`` (HOOI iterations
+        then only lower the error).
+    iters
+        HOOI iterations after the initialisation (the seed paper uses 3).
+    progress
+        ``progress(fraction, message)``, called after every block; return
+        ``False`` or raise :class:`~ttcore.Cancelled` to stop.
+    tol
+        Optional convergence tolerance: stop iterating once an iteration lowers
+        the relative error by less than ``tol``.
+
+    Returns
+    -------
+    Tucker
+        Orthonormal factors, the core, ``error`` (exact relative error) and
+        ``errors_per_iteration`` (initialisation first, never increasing).
+
+    Raises
+    ------
+    ValueError
+        Bad input, bad ranks/eps/iters/tol, or neither/both of ``ranks`` and ``eps``.
+    InsufficientMemoryError
+        When the planned working set does not fit in the available memory.
+    Cancelled
+        When ``progress`` asked to stop.
+    """
+    a = check_array(array)
+    if (ranks is None) == (eps is None):
+        raise ValueError("give exactly one of ranks (per-mode ranks) and eps (relative "
+                         f"tolerance); got ranks={ranks!r}, eps={eps!r}")
+    if isinstance(iters, bool) or not isinstance(iters, (int, np.integer)) or iters < 0:
+        raise ValueError(f"iters must be an int >= 0, got {iters!r}")
+    if tol is not None and not (isinstance(tol, (int, float)) and tol >= 0):
+        raise ValueError(f"tol must be None or a number >= 0, got {tol!r}")
+    if eps is not None:
+        eps = check_eps(eps)
+    shape = tuple(int(s) for s in a.shape)
+    work = _work_dtype(a, eps)
+    if not a.flags.c_contiguous:
+        check_memory(a.nbytes, f"a contiguous copy of the {shape} {a.dtype} input")
+        a = np.ascontiguousarray(a)
+
+    fixed = None if ranks is None else _clip_ranks(ranks, shape)
+    if fixed is not None:
+        need = plan_memory(shape, fixed, iters, work.itemsize)
+        check_memory(need, f"Tucker of the {shape} tensor at ranks {fixed}")
+    else:  # ranks unknown until each Gram is seen: every projection is checked before it runs
+        check_memory(_fixed_overhead(shape), f"Tucker of the {shape} tensor")
+
+    result = _tucker(a, fixed, eps, iters, progress, tol, work)
+    if eps is not None and result.error is not None and result.error > eps and work != np.float64:
+        log.info("float32 Gram missed eps=%g (error %.6g); redoing in float64", eps,
+                 result.error)
+        result = _tucker(a, None, eps, iters, progress, tol, np.dtype(np.float64))
+    report(progress, 1.0, "Tucker done")
+    return result
+
+
+def _tucker(a: np.ndarray, fixed: tuple[int, ...] | None, eps: float | None, iters: int,
+            progress: ProgressCallback | None, tol: float | None, work: np.dtype) -> Tucker:
+    shape = a.shape
+    ndim = len(shape)
+    w_norm, w_init = 0.04, 0.36 if iters else 0.96
+    w_iter = (1.0 - w_norm - w_init) / max(1, iters)
+    norm2 = _sq_norm(a, scaled(progress, 0.0, w_norm))
+    if norm2 == 0.0:
+        raise ValueError("the tensor is all zeros; there is nothing to decompose")
+
+    # ---- initialisation: ST-HOSVD ----
+    factors: list[np.ndarray | None] = [None] * ndim
+    if fixed is not None:
+        order = _reduction_order(shape, fixed)
+        ranks = list(fixed)
+    else:
+        order = sorted(range(ndim), key=lambda n: (-shape[n], n))
+        ranks = list(shape)
+    budget = (eps or 0.0) ** 2 * norm2
+    t = a
+    t_norm2 = norm2
+    for k, n in enumerate(order):
+        sub = scaled(progress, w_norm + w_init * k / len(order),
+                     w_norm + w_init * (k + 1) / len(order))
+        g = _gram(t, n, work, scaled(sub, 0.0, 0.5), f"HOSVD: Gram of mode {n}")
+        if fixed is None:
+            _, lam = _leading(g, 1)
+            allowed = budget / (len(order) - k)
+            tail = np.concatenate([np.cumsum(lam[::-1])[::-1], [0.0]])  # tail[r] = sum lam[r:]
+            r = int(np.argmax(tail <= allowed))
+            r = max(1, min(r, math.prod(t.shape) // shape[n]))
+            ranks[n] = r
+            if r == shape[n]:
+                continue
+        u, _ = _leading(g, ranks[n])
+        check_memory(math.prod(t.shape) // shape[n] * ranks[n] * work.itemsize,
+                     f"projecting mode {n} of a {t.shape} tensor to rank {ranks[n]}")
+        t = _ttm(t, n, u, work, scaled(sub, 0.5, 1.0), f"HOSVD: projecting mode {n}")
+        factors[n] = u
+        if fixed is None:
+            new2 = _sq_norm(t)
+            budget = max(0.0, budget - (t_norm2 - new2))
+            t_norm2 = new2
+    core = t if t is not a else a.astype(work)
+    errors = [_rel_error(norm2, core)]
+    order = [n for n in order if factors[n] is not None]
+
+    # ---- HOOI ----
+    for it in range(iters):
+        base = w_norm + w_init + w_iter * it
+        new_f = list(factors)
+        t = a
+        for k, n in enumerate(order):
+            sub = scaled(progress, base + w_iter * k / len(order),
+                         base + w_iter * (k + 1) / len(order))
+            y = t
+            others = order[k + 1:]
+            for j, m in enumerate(others):
+                y = _ttm(y, m, new_f[m], work,
+                         scaled(sub, 0.6 * j / len(others), 0.6 * (j + 1) / len(others)),
+                         f"HOOI {it + 1}: projecting mode {m} for mode {n}")
+            g = _gram(y, n, work, scaled(sub, 0.6, 0.75), f"HOOI {it + 1}: Gram of mode {n}")
+            del y
+            new_f[n], _ = _leading(g, ranks[n])
+            t = _ttm(t, n, new_f[n], work, scaled(sub, 0.75, 1.0),
+                     f"HOOI {it + 1}: projecting mode {n}")
+        err = _rel_error(norm2, t)
+        if err > errors[-1]:
+            log.info("HOOI iteration %d would raise the error (%.9g > %.9g); stopping",
+                     it + 1, err, errors[-1])
+            break
+        factors, core = new_f, t
+        errors.append(err)
+        if tol is not None and errors[-2] - err < tol:
+            break
+
+    full_factors = [np.eye(shape[n], dtype=work) if f is None else f.astype(work)
+                    for n, f in enumerate(factors)]
+    return Tucker(core, full_factors, error=errors[-1], errors_per_iteration=errors,
+                  norm=math.sqrt(norm2))
+
+
+def _rel_error(norm2: float, core: np.ndarray) -> float:
+    return math.sqrt(max(0.0, norm2 - _sq_norm(core)) / norm2)
+
+
+class Tucker(Decomposition):
+    """A Tucker tensor: dense core and one factor matrix per mode.
+
+    Parameters
+    ----------
+    core
+        ``(R_1, ..., R_N)`` array.
+    factors
+        ``N`` arrays, factor ``n`` of shape ``(I_n, R_n)``.
+    error
+        Achieved relative error (``None`` if unknown).
+    errors_per_iteration
+        Relative error after the initialisation and after each HOOI iteration.
+    norm
+        Frobenius norm of the decomposed tensor (for PSNR without the data).
+
+    Attributes
+    ----------
+    storage_error
+        Relative error the last :meth:`astype` cast added (``0.0`` when none).
+    """
+
+    method = "tucker"
+
+    def __init__(self, core: np.ndarray, factors: Sequence[np.ndarray],
+                 error: float | None = None,
+                 errors_per_iteration: Sequence[float] | None = None,
+                 norm: float | None = None) -> None:
+        core = np.asarray(core)
+        factors = [np.asarray(f) for f in factors]
+        if core.ndim != len(factors):
+            raise ValueError(f"the core has {core.ndim} modes but {len(factors)} factors "
+                             "were given; give one factor per mode")
+        for n, f in enumerate(factors):
+            if f.ndim != 2 or f.shape[1] != core.shape[n]:
+                raise ValueError(f"factor {n} must have shape (I_{n}, {core.shape[n]}) to "
+                                 f"match the core {core.shape}, got {f.shape}")
+        self.core = core
+        self.factors = factors
+        self.error = None if error is None else float(error)
+        self.errors_per_iteration = [float(e) for e in (errors_per_iteration or [])]
+        self.norm = None if norm is None else float(norm)
+        self.storage_error = 0.0
+        self._cache: dict[Any, Any] = {}
+
+    # ---- accounting ----
+
+    @property
+    def shape(self) -> tuple[int, ...]:
+        return tuple(int(f.shape[0]) for f in self.factors)
+
+    @property
+    def ranks(self) -> tuple[int, ...]:
+        return tuple(int(r) for r in self.core.shape)
+
+    @property
+    def n_params(self) -> int:
+        return int(self.core.size + sum(f.size for f in self.factors))
+
+    def ops_per_texel(self, colour_axis: int | None = 2) -> int:
+        """Sums plus products to decode one texel (all colours), counted as the seed paper does.
+
+        A random access traverses the whole core: the non-colour modes are
+        contracted in axis order with their factor rows (mode ``k`` costs
+        ``(2 R_k - 1)`` times the number of remaining core entries), keeping the
+        colour mode; the paper's count then adds ``(2 R_c - 1) R_last`` for the
+        colour factor applied to the final ``R_c x R_last`` matrix. This
+        reproduces every N-SVD row of the paper's Table 1 exactly (e.g. ranks
+        96, 96, 3, 30, 30 -> 50,028,537). With ``colour_axis=None`` it is the
+        count for one scalar value (all modes contracted).
+        """
+        ranks = self.ranks
+        if colour_axis is not None and not 0 <= colour_axis < len(ranks):
+            raise ValueError(f"colour_axis must be None or in 0..{len(ranks) - 1}, "
+                             f"got {colour_axis}")
+        remaining = math.prod(ranks)
+        ops = 0
+        last = None
+        for k, r in enumerate(ranks):
+            if k == colour_axis:
+                continue
+            remaining //= r
+            ops += (2 * r - 1) * remaining
+            last = r
+        if colour_axis is not None and last is not None:
+            ops += (2 * ranks[colour_axis] - 1) * last
+        return int(ops)
+
+    # ---- decoding ----
+
+    def _compute_dtype(self) -> np.dtype:
+        return np.dtype(np.float64 if self.core.dtype == np.float64 else np.float32)
+
+    def _prepared(self, keep: int | None) -> tuple[list[int], np.ndarray, list[np.ndarray]]:
+        """Core permuted for random access (largest rank first, ``keep`` last), upcast once."""
+        key = ("eval", keep)
+        if key not in self._cache:
+            dt = self._compute_dtype()
+            modes = [n for n in range(self.ndim) if n != keep]
+            modes.sort(key=lambda n: (-self.core.shape[n], n))
+            perm = modes + ([keep] if keep is not None else [])
+            core = np.ascontiguousarray(self.core.transpose(perm), dtype=dt)
+            factors = [np.ascontiguousarray(f, dtype=dt) for f in self.factors]
+            self._cache[key] = (modes, core, factors)
+        return self._cache[key]
+
+    def _contract_rows(self, idx: np.ndarray, keep: int | None) -> np.ndarray:
+        """Contract the core with the factor rows at ``idx`` for every mode but ``keep``."""
+        modes, core, factors = self._prepared(keep)
+        m = idx.shape[0]
+        tail = core.size // core.shape[0]
+        out_r = core.shape[-1] if keep is not None else 1
+        out = np.empty((m, out_r), dtype=core.dtype)
+        step = max(1, 4 * BLOCK_VALUES // max(1, tail))
+        c2 = core.reshape(core.shape[0], -1)
+        for s in range(0, m, step):
+            rows = idx[s:s + step]
+            z = factors[modes[0]][rows[:, modes[0]]] @ c2  # one GEMM over the whole core
+            for n in modes[1:]:
+                z = z.reshape(z.shape[0], self.core.shape[n], -1)
+                f = factors[n][rows[:, n]]
+                z = np.matmul(f[:, None, :], z)[:, 0, :]
+            out[s:s + step] = z.reshape(z.shape[0], out_r)
+        return out
+
+    def evaluate(self, indices: ArrayLike) -> np.ndarray:
+        idx = check_indices(indices, self.shape)
+        return self._contract_rows(idx, None)[:, 0]
+
+    def fibers(self, indices: ArrayLike, axis: int) -> np.ndarray:
+        if not 0 <= axis < self.ndim:
+            raise ValueError(f"axis must be in 0..{self.ndim - 1}, got {axis}")
+        idx = np.array(indices, copy=True)
+        if idx.ndim == 1 and idx.shape[0] == self.ndim:
+            idx = idx[None, :]
+        if idx.ndim == 2 and idx.shape[1] == self.ndim:
+            idx[:, axis] = 0
+        idx = check_indices(idx, self.shape)
+        z = self._contract_rows(idx, axis)
+        _, _, factors = self._prepared(axis)
+        return z @ factors[axis].T
+
+    def slice(self, fixed: Mapping[int, int]) -> np.ndarray:
+        fixed = dict(fixed)
+        for ax, i in fixed.items():
+            if not 0 <= int(ax) < self.ndim:
+                raise ValueError(f"axis {ax} out of range for a {self.ndim}-mode tensor")
+            if not 0 <= int(i) < self.shape[ax]:
+                raise IndexError(f"index {i} out of range for axis {ax} of size "
+                                 f"{self.shape[ax]}")
+        free = [n for n in range(self.ndim) if n not in fixed]
+        out_size = math.prod(self.shape[n] for n in free)
+        dt = self._compute_dtype()
+        check_memory(2 * out_size * dt.itemsize + self.core.size * dt.itemsize,
+                     f"decoding a {[self.shape[n] for n in free]} slice")
+        t = np.asarray(self.core, dtype=dt)
+        f = [np.asarray(u, dtype=dt) for u in self.factors]
+        # fixed modes first (each shrinks the core), from the last axis so indices stay valid
+        for ax in sorted(fixed, reverse=True):
+            t = np.tensordot(t, f[ax][int(fixed[ax])], axes=([ax], [0]))
+        # then expand the free modes, cheapest growth first
+        pos = {n: p for p, n in enumerate(free)}
+        for n in sorted(free, key=lambda n: (self.shape[n] / self.core.shape[n], n)):
+            p = pos[n]
+            t = np.moveaxis(np.tensordot(t, f[n], axes=([p], [1])), -1, p)
+        return np.ascontiguousarray(t)
+
+    # ---- storage ----
+
+    def astype(self, dtype: DTypeLike) -> Tucker:
+        """Copy stored as ``dtype``; for float16 the core and factors are rescaled by powers of two.
+
+        The scales make the largest magnitude of the core and of every factor
+        equal (geometric mean of their ranges), so nothing overflows float16
+        (max 65504) and little underflows; the represented tensor is unchanged
+        up to rounding, and ``storage_error`` measures that rounding exactly.
+        """
+        dt = np.dtype(dtype)
+        if not np.issubdtype(dt, np.floating):
+            raise ValueError(f"dtype must be a floating-point type, got {dt}")
+        core = np.asarray(self.core, dtype=np.float64)
+        factors = [np.asarray(f, dtype=np.float64) for f in self.factors]
+        if dt.itemsize < 4:
+            logs = [math.log2(float(np.abs(x).max()) or 1.0) for x in [core, *factors]]
+            target = sum(logs) / len(logs)
+            shifts = [round(target - v) for v in logs]
+            shifts[0] -= sum(shifts)  # keep the product unchanged
+            core = np.ldexp(core, shifts[0])
+            factors = [np.ldexp(f, s) for f, s in zip(factors, shifts[1:])]
+            biggest = max(float(np.abs(x).max()) for x in [core, *factors])
+            if biggest > np.finfo(dt).max:
+                raise ValueError(f"this decomposition cannot be stored as {dt}: a coefficient "
+                                 f"of magnitude {biggest:.3g} remains after balancing")
+        out = Tucker(core.astype(dt), [f.astype(dt) for f in factors], self.error,
+                     self.errors_per_iteration, self.norm)
+        out.storage_error = _relative_distance(self, out)
+        return out
+
+    def to_arrays(self) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+        meta: dict[str, Any] = {
+            "method": self.method,
+            "shape": list(self.shape),
+            "ranks": list(self.ranks),
+            "dtype": str(self.core.dtype),
+            "error": self.error,
+            "errors_per_iteration": list(self.errors_per_iteration),
+            "norm": self.norm,
+            "storage_error": self.storage_error,
+        }
+        arrays = {"core": self.core}
+        arrays.update({f"factor{n}": f for n, f in enumerate(self.factors)})
+        return meta, arrays
+
+    @classmethod
+    def from_arrays(cls, meta: Mapping[str, Any], arrays: Mapping[str, np.ndarray]) -> Tucker:
+        try:
+            shape = tuple(int(s) for s in meta["shape"])
+            ranks = tuple(int(r) for r in meta["ranks"])
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ValueError(f"Tucker metadata needs 'shape' and 'ranks' lists: {exc}") from None
+        if meta.get("method", "tucker") != "tucker":
+            raise ValueError(f"metadata is for method {meta.get('method')!r}, not 'tucker'")
+        if len(shape) != len(ranks):
+            raise ValueError(f"shape {shape} and ranks {ranks} have different lengths")
+        names = ["core"] + [f"factor{n}" for n in range(len(shape))]
+        missing = [k for k in names if k not in arrays]
+        if missing:
+            raise ValueError(f"Tucker arrays are missing {missing}")
+        core = np.asarray(arrays["core"])
+        if core.shape != ranks:
+            raise ValueError(f"core has shape {core.shape}, metadata says ranks {ranks}")
+        factors = []
+        for n, (i, r) in enumerate(zip(shape, ranks)):
+            f = np.asarray(arrays[f"factor{n}"])
+            if f.shape != (i, r):
+                raise ValueError(f"factor{n} has shape {f.shape}, expected {(i, r)}")
+            factors.append(f)
+        for name, x in zip(names, [core, *factors]):
+            if not np.issubdtype(x.dtype, np.floating) or not np.isfinite(x).all():
+                raise ValueError(f"{name} must hold finite floating-point values")
+        out = cls(core, factors, meta.get("error"), meta.get("errors_per_iteration"),
+                  meta.get("norm"))
+        out.storage_error = float(meta.get("storage_error") or 0.0)
+        return out
+
+
+def _inner(a: Tucker, b: Tucker) -> float:
+    """``<A, B>`` of two Tucker tensors of equal shape, in float64, without decoding them."""
+    t = np.asarray(b.core, dtype=np.float64)
+    for n in range(a.ndim):
+        w = np.asarray(a.factors[n], np.float64).T @ np.asarray(b.factors[n], np.float64)
+        t = np.moveaxis(np.tensordot(t, w, axes=([n], [1])), -1, n)
+    return float(np.dot(np.asarray(a.core, np.float64).ravel(), t.ravel()))
+
+
+def _relative_distance(a: Tucker, b: Tucker) -> float:
+    """``||A - B|| / ||A||`` computed from the cores and factors (float64)."""
+    aa, bb, ab = _inner(a, a), _inner(b, b), _inner(a, b)
+    if aa <= 0.0:
+        return 0.0
+    return math.sqrt(max(0.0, aa + bb - 2.0 * ab) / aa)
+
+
+# ---------------------------------------------------------------------------
+# choosing ranks in the paper's shape
+# ---------------------------------------------------------------------------
+
+
+def _paper_shape_ranks(shape: Sequence[int], big: int, colour_axis: int) -> tuple[int, ...]:
+    """Ranks ``(R, R, C, r, r)``: the colour mode full, every other mode at the same fraction.
+
+    ``big`` is the rank of the largest mode; the others get ``round(big * I_n / I_max)``
+    (the paper's rows keep R / r close to 256 / 81).
+    """
+    imax = max(s for n, s in enumerate(shape) if n != colour_axis)
+    return tuple(s if n == colour_axis else max(1, min(s, round(big * s / imax)))
+                 for n, s in enumerate(shape))
+
+
+def _n_params(shape: Sequence[int], ranks: Sequence[int]) -> int:
+    return math.prod(ranks) + sum(i * r for i, r in zip(shape, ranks))
+
+
+def paper_ranks(
+    shape: Sequence[int],
+    target_nbytes: int | None = None,
+    target_error: float | None = None,
+    array: ArrayLike | None = None,
+    *,
+    colour_axis: int = 2,
+    dtype: DTypeLike = np.float16,
+    refine: bool = True,
+    progress: ProgressCallback | None = None,
+) -> tuple[int, ...]:
+    """Ranks in the seed paper's N-SVD shape ``(R, R, 3, r, r)`` for a target size or error.
+
+    The colour mode keeps its full rank and every other mode gets the same
+    fraction of its size (``R / X = r / V``, as in the paper's Table 1, where
+    R / r is about 256 / 81), so one number ``R`` (the rank of the largest
+    mode) is searched.
+
+    Parameters
+    ----------
+    shape
+        Tensor shape, e.g. ``(256, 256, 3, 81, 81)``.
+    target_nbytes
+        Largest stored size (core plus factors at ``dtype``): the largest ``R``
+        whose size fits is returned.
+    target_error
+        Relative error to reach (needs ``array``): the smallest ``R`` whose
+        Tucker error is at most this. The mode Gram spectra bracket the answer
+        (the error is at least the largest single-mode discarded energy and at
+        most their sum); with ``refine`` the bracket is bisected with measured
+        ST-HOSVD errors (an upper bound of the HOOI error), otherwise the upper
+        end (guaranteed) is returned.
+    array
+        The tensor, for ``target_error``.
+    colour_axis
+        The mode kept at full rank.
+    dtype
+        Storage type for ``target_nbytes``.
+    refine
+        Bisect with ST-HOSVD runs for ``target_error``.
+    progress
+        Progress callback for ``target_error``.
+
+    Returns
+    -------
+    tuple of int
+        One rank per mode.
+
+    Raises
+    ------
+    ValueError
+        Neither or both targets, ``target_error`` without ``array``, a bad
+        colour axis, or a target that cannot be met.
+    """
+    shape = tuple(int(s) for s in shape)
+    if not 0 <= colour_axis < len(shape) or len(shape) < 2:
+        raise ValueError(f"colour_axis {colour_axis} is not a mode of shape {shape}")
+    if (target_nbytes is None) == (target_error is None):
+        raise ValueError("give exactly one of target_nbytes and target_error")
+    imax = max(s for n, s in enumerate(shape) if n != colour_axis)
+    if target_nbytes is not None:
+        item = np.dtype(dtype).itemsize
+        best = None
+        for big in range(1, imax + 1):
+            r = _paper_shape_ranks(shape, big, colour_axis)
+            if _n_params(shape, r) * item <= target_nbytes:
+                best = r
+        if best is None:
+            smallest = _n_params(shape, _paper_shape_ranks(shape, 1, colour_axis)) * item
+            raise ValueError(f"target_nbytes={target_nbytes} is below the smallest Tucker "
+                             f"of this shape ({smallest} bytes)")
+        return best
+
+    if array is None:
+        raise ValueError("target_error needs the tensor: pass array=")
+    eps = check_eps(target_error, "target_error")
+    a = check_array(array)
+    if tuple(a.shape) != shape:
+        raise ValueError(f"array has shape {a.shape}, but shape {shape} was given")
+    if not a.flags.c_contiguous:
+        a = np.ascontiguousarray(a)
+    work = _work_dtype(a, eps)
+    norm2 = _sq_norm(a)
+    tails = []
+    modes = [n for n in range(len(shape)) if n != colour_axis]
+    for k, n in enumerate(modes):
+        g = _gram(a, n, work, scaled(progress, 0.3 * k / len(modes),
+                                     0.3 * (k + 1) / len(modes)), f"spectrum of mode {n}")
+        lam = np.maximum(np.linalg.eigvalsh(g)[::-1], 0.0)
+        tails.append(np.concatenate([np.cumsum(lam[::-1])[::-1], [0.0]]) / norm2)
+
+    def bounds(big: int) -> tuple[float, float]:
+        r = _paper_shape_ranks(shape, big, colour_axis)
+        d = [t[r[n]] for t, n in zip(tails, modes)]
+        return max(d), sum(d)
+
+    target2 = eps * eps
+    hi = next(b for b in range(1, imax + 1) if bounds(b)[1] <= target2 or b == imax)
+    lo = next(b for b in range(1, imax + 1) if bounds(b)[0] <= target2 or b == imax)
+    if bounds(hi)[1] > target2 and hi == imax:
+        return _paper_shape_ranks(shape, imax, colour_axis)
+    if not refine:
+        return _paper_shape_ranks(shape, hi, colour_axis)
+    lo -= 1  # lo - 1 is known to miss the target (or is 0, no Tucker at all)
+    step = 0
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        r = _paper_shape_ranks(shape, mid, colour_axis)
+        step += 1
+        res = tucker(a, ranks=r, iters=0,
+                     progress=scaled(progress, 0.3 + 0.7 * min(step, 6) / 7,
+                                     0.3 + 0.7 * min(step + 1, 7) / 7))
+        if res.error is not None and res.error <= eps:
+            hi = mid
+        else:
+            lo = mid
+    report(progress, 1.0, "ranks chosen")
+    return _paper_shape_ranks(shape, hi, colour_axis)
