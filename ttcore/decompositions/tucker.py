@@ -44,6 +44,7 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
+import scipy.linalg
 import scipy.linalg.blas as blas
 from numpy.typing import ArrayLike, DTypeLike
 
@@ -98,15 +99,29 @@ def _as3(t: np.ndarray, mode: int) -> tuple[np.ndarray, int, int, int]:
 
 
 def _syrk_add(g: np.ndarray, m: np.ndarray) -> None:
-    """``g += m @ m.T`` (upper triangle) with BLAS syrk, no copy of ``m`` when avoidable."""
+    """``g += m @ m.T`` (upper triangle) with BLAS syrk, without copying ``m``."""
     f = blas.dsyrk if m.dtype == np.float64 else blas.ssyrk
     if m.flags.c_contiguous:
-        part = f(1.0, m.T, trans=1)
+        g += f(1.0, m.T, trans=1)
     elif m.flags.f_contiguous:
-        part = f(1.0, m, trans=0)
+        g += f(1.0, m, trans=0)
     else:
-        part = f(1.0, np.ascontiguousarray(m).T, trans=1)
-    g += part
+        g += f(1.0, np.ascontiguousarray(m).T, trans=1)
+
+
+class _Buffers:
+    """Reusable scratch arrays: fresh large allocations page-fault on every block."""
+
+    def __init__(self, work: np.dtype) -> None:
+        self.work = work
+        self._bufs: dict[int, np.ndarray] = {}
+
+    def get(self, slot: int, shape: tuple[int, ...]) -> np.ndarray:
+        n = math.prod(shape)
+        buf = self._bufs.get(slot)
+        if buf is None or buf.size < n:
+            buf = self._bufs[slot] = np.empty(max(n, BLOCK_VALUES), dtype=self.work)
+        return buf[:n].reshape(shape)
 
 
 def _gram(t: np.ndarray, mode: int, work: np.dtype, progress: ProgressCallback | None,
@@ -114,15 +129,19 @@ def _gram(t: np.ndarray, mode: int, work: np.dtype, progress: ProgressCallback |
     """Mode-``mode`` Gram matrix ``T_(mode) T_(mode)^T`` in float64, streaming over ``t``."""
     t3, a, n, b = _as3(t, mode)
     g = np.zeros((n, n), dtype=np.float64)
+    bufs = _Buffers(work)
     total = _n_blocks(a, n, b)
     for k, (a0, a1, b0, b1) in enumerate(_blocks(a, n, b)):
         x = t3[a0:a1, :, b0:b1]
-        if a1 - a0 == 1:
-            m = x[0].astype(work, copy=False)
-        elif b1 - b0 == 1:
-            m = x[:, :, 0].astype(work, copy=False).T
-        else:
-            m = x.astype(work, copy=False).transpose(1, 0, 2).reshape(n, -1)
+        ka, kb = a1 - a0, b1 - b0
+        if kb == 1:  # (ka, n) rows: its transpose is F-ordered, as syrk likes it
+            m = bufs.get(0, (ka, n))
+            np.copyto(m, x[:, :, 0], casting="unsafe")
+            m = m.T
+        else:  # convert and bring mode n to the front in one copy
+            m = bufs.get(0, (n, ka, kb))
+            np.copyto(m, x.transpose(1, 0, 2), casting="unsafe")
+            m = m.reshape(n, ka * kb)
         _syrk_add(g, m)
         report(progress, (k + 1) / total, what)
     return np.triu(g) + np.triu(g, 1).T
@@ -138,15 +157,23 @@ def _ttm(t: np.ndarray, mode: int, u: np.ndarray, work: np.dtype,
     o3 = out.reshape(a, r, b)
     ut = np.ascontiguousarray(u.T, dtype=work)
     uw = np.ascontiguousarray(u, dtype=work)
+    bufs = _Buffers(work)
     total = _n_blocks(a, n, b)
     for k, (a0, a1, b0, b1) in enumerate(_blocks(a, n, b)):
-        x = t3[a0:a1, :, b0:b1].astype(work, copy=False)
-        kb = b1 - b0
-        if kb >= 256 or a1 - a0 == 1:
-            o3[a0:a1, :, b0:b1] = np.matmul(ut, x)
-        else:
-            y = x.transpose(0, 2, 1).reshape(-1, n) @ uw
-            o3[a0:a1, :, b0:b1] = y.reshape(a1 - a0, kb, r).transpose(0, 2, 1)
+        x = t3[a0:a1, :, b0:b1]
+        ka, kb = a1 - a0, b1 - b0
+        if kb >= 256 or ka == 1:  # a few wide GEMMs: (r x n) @ (n x kb)
+            xb = bufs.get(0, (ka, n, kb))
+            np.copyto(xb, x, casting="unsafe")
+            yb = bufs.get(1, (ka, r, kb))
+            np.matmul(ut, xb, out=yb)
+            o3[a0:a1, :, b0:b1] = yb
+        else:  # one tall GEMM: (ka kb x n) @ (n x r)
+            xb = bufs.get(0, (ka, kb, n))
+            np.copyto(xb, x.transpose(0, 2, 1), casting="unsafe")
+            yb = bufs.get(1, (ka * kb, r))
+            np.dot(xb.reshape(ka * kb, n), uw, out=yb)
+            o3[a0:a1, :, b0:b1] = yb.reshape(ka, kb, r).transpose(0, 2, 1)
         report(progress, (k + 1) / total, what)
     return out
 
@@ -155,9 +182,11 @@ def _sq_norm(t: np.ndarray, progress: ProgressCallback | None = None) -> float:
     """``||t||^2`` accumulated in float64, block by block."""
     flat = t.reshape(-1)
     total = 0.0
+    buf = np.empty(min(flat.size, BLOCK_VALUES), dtype=np.float64)
     nblk = -(-flat.size // BLOCK_VALUES)
     for k, s in enumerate(range(0, flat.size, BLOCK_VALUES)):
-        p = flat[s:s + BLOCK_VALUES].astype(np.float64)
+        p = buf[:min(BLOCK_VALUES, flat.size - s)]
+        np.copyto(p, flat[s:s + BLOCK_VALUES], casting="unsafe")
         total += float(np.dot(p, p))
         report(progress, (k + 1) / nblk, "measuring ||A||")
     return total
@@ -165,7 +194,7 @@ def _sq_norm(t: np.ndarray, progress: ProgressCallback | None = None) -> float:
 
 def _leading(g: np.ndarray, rank: int) -> tuple[np.ndarray, np.ndarray]:
     """Leading ``rank`` eigenvectors of a symmetric PSD matrix, and all eigenvalues (descending)."""
-    w, v = np.linalg.eigh(g)
+    w, v = scipy.linalg.eigh(g)
     w, v = w[::-1], v[:, ::-1]
     return np.ascontiguousarray(v[:, :rank]), np.maximum(w, 0.0)
 
@@ -393,8 +422,8 @@ def _tucker(a: np.ndarray, fixed: tuple[int, ...] | None, eps: float | None, ite
     errors = [_rel_error(norm2, core)]
     order = [n for n in order if factors[n] is not None]
 
-    # ---- HOOI ----
-    for it in range(iters):
+    # ---- HOOI ---- (nothing to iterate when every factor is the identity)
+    for it in range(iters if order else 0):
         base = w_norm + w_init + w_iter * it
         new_f = list(factors)
         t = a
@@ -597,7 +626,8 @@ class Tucker(Decomposition):
         for n in sorted(free, key=lambda n: (self.shape[n] / self.core.shape[n], n)):
             p = pos[n]
             t = np.moveaxis(np.tensordot(t, f[n], axes=([p], [1])), -1, p)
-        return np.ascontiguousarray(t)
+        t = np.asarray(t)
+        return t if t.flags.c_contiguous else t.copy()
 
     # ---- storage ----
 
@@ -803,7 +833,7 @@ def paper_ranks(
     for k, n in enumerate(modes):
         g = _gram(a, n, work, scaled(progress, 0.3 * k / len(modes),
                                      0.3 * (k + 1) / len(modes)), f"spectrum of mode {n}")
-        lam = np.maximum(np.linalg.eigvalsh(g)[::-1], 0.0)
+        lam = np.maximum(scipy.linalg.eigvalsh(g)[::-1], 0.0)
         tails.append(np.concatenate([np.cumsum(lam[::-1])[::-1], [0.0]]) / norm2)
 
     def bounds(big: int) -> tuple[float, float]:

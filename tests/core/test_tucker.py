@@ -1,0 +1,340 @@
+"""Tucker / N-SVD: error guarantees, HOOI monotonicity, decoding, storage, accounting, errors."""
+
+from __future__ import annotations
+
+import math
+import tracemalloc
+
+import numpy as np
+import pytest
+
+import ttcore
+from ttcore import Cancelled, InsufficientMemoryError, Tucker
+from ttcore.decompositions import tucker as tucker_fn
+from ttcore.decompositions.tucker import _gram, _ttm, paper_ranks, plan_memory
+
+tk = __import__("sys").modules["ttcore.decompositions.tucker"]
+
+
+def dense(t: Tucker) -> np.ndarray:
+    """Independent reconstruction with einsum in float64."""
+    letters = "abcdefgh"[: t.ndim]
+    upper = "ABCDEFGH"[: t.ndim]
+    spec = letters + "," + ",".join(u + l for u, l in zip(upper, letters)) + "->" + upper
+    return np.einsum(spec, np.asarray(t.core, np.float64),
+                     *[np.asarray(f, np.float64) for f in t.factors], optimize=True)
+
+
+def low_rank(rng, shape, ranks, noise=0.0):
+    core = rng.standard_normal(ranks)
+    fs = [np.linalg.qr(rng.standard_normal((n, r)))[0] for n, r in zip(shape, ranks)]
+    a = dense(Tucker(core, fs))
+    return a + noise * np.linalg.norm(a) / math.sqrt(a.size) * rng.standard_normal(shape)
+
+
+def rel(a, b):
+    return float(np.linalg.norm(np.asarray(a, np.float64) - b) / np.linalg.norm(b))
+
+
+@pytest.fixture
+def btf_like(rng):
+    """A small 5-mode tensor with decaying spectra, stored as uint8 like a BTF."""
+    a = low_rank(rng, (12, 11, 3, 9, 10), (6, 6, 3, 5, 5), noise=0.3)
+    a = (a - a.min()) / (a.max() - a.min()) * 255
+    return np.rint(a).astype(np.uint8)
+
+
+# ---- error guarantees -------------------------------------------------------
+
+@pytest.mark.parametrize("eps", [0.02, 0.1, 0.3])
+def test_sthosvd_error_bound_holds_and_is_reported_exactly(rng, eps):
+    a = low_rank(rng, (14, 13, 3, 12, 11), (7, 7, 3, 6, 6), noise=0.2).astype(np.float32)
+    t = ttcore.tucker(a, eps=eps, iters=0)
+    true = rel(dense(t), a)
+    assert true <= eps
+    assert t.error == pytest.approx(true, rel=1e-3, abs=1e-6)
+    assert t.errors_per_iteration == [t.error]
+    assert all(r <= n for r, n in zip(t.ranks, a.shape))
+
+
+def test_hooi_error_never_increases_and_matches_dense(rng):
+    a = low_rank(rng, (15, 14, 3, 13, 12), (8, 8, 3, 7, 7), noise=0.5)
+    t = ttcore.tucker(a, ranks=(4, 5, 2, 3, 4), iters=4)
+    errs = t.errors_per_iteration
+    assert len(errs) == 5
+    assert all(b <= a_ for a_, b in zip(errs, errs[1:]))
+    assert errs[-1] < errs[0]  # HOOI does improve on the initialisation here
+    assert t.error == errs[-1]
+    assert t.error == pytest.approx(rel(dense(t), a), rel=1e-6)
+
+
+def test_tol_stops_early(rng):
+    a = low_rank(rng, (10, 10, 3, 9, 9), (5, 5, 3, 4, 4), noise=0.5)
+    t = ttcore.tucker(a, ranks=(3, 3, 2, 3, 3), iters=50, tol=1e-2)
+    assert len(t.errors_per_iteration) < 51
+
+
+def test_exact_recovery_of_known_multilinear_rank(rng):
+    shape, ranks = (10, 12, 3, 14, 9), (4, 5, 3, 6, 2)
+    a = low_rank(rng, shape, ranks)
+    t = ttcore.tucker(a, ranks=ranks)
+    assert t.error < 1e-6
+    assert rel(t.full(), a) < 1e-10
+    found = ttcore.tucker(a, eps=1e-6)
+    assert found.ranks == ranks
+    assert rel(found.full(), a) < 1e-6
+
+
+def test_uint8_input_is_streamed_and_matches_float32(btf_like):
+    r = (4, 4, 3, 3, 3)
+    t8 = ttcore.tucker(btf_like, ranks=r)
+    t32 = ttcore.tucker(btf_like.astype(np.float32), ranks=r)
+    assert t8.core.dtype == np.float32
+    assert t8.error == pytest.approx(t32.error, rel=1e-5)
+    assert rel(t8.full(), t32.full()) < 1e-5
+    assert t8.norm == pytest.approx(np.linalg.norm(btf_like.astype(np.float64)))
+
+
+def test_tight_eps_works_in_float64(rng):
+    a = low_rank(rng, (8, 9, 3, 7, 6), (8, 9, 3, 7, 6)).astype(np.float32)
+    t = ttcore.tucker(a, eps=1e-4)
+    assert t.core.dtype == np.float64
+    assert t.error <= 1e-4
+
+
+# ---- streaming kernels against dense references (the full-size paths) -----------
+
+@pytest.mark.parametrize("budget", [50, 300, 1 << 22])
+@pytest.mark.parametrize("mode", range(4))
+def test_blocked_gram_and_projection_match_dense(rng, monkeypatch, budget, mode):
+    monkeypatch.setattr(tk, "BLOCK_VALUES", budget)  # forces row and column splits
+    a = rng.integers(0, 256, size=(5, 7, 3, 300)).astype(np.uint8)
+    ad = a.astype(np.float64)
+    axes = [k for k in range(4) if k != mode]
+    g = _gram(a, mode, np.dtype(np.float32), None, "")
+    ref = np.tensordot(ad, ad, axes=(axes, axes))
+    assert np.abs(g - ref).max() <= 1e-6 * np.abs(ref).max()
+    u = np.linalg.qr(rng.standard_normal((a.shape[mode], 2)))[0]
+    y = _ttm(a, mode, u, np.dtype(np.float32), None, "")
+    yref = np.moveaxis(np.tensordot(ad, u, axes=([mode], [0])), -1, mode)
+    assert np.abs(y - yref).max() <= 1e-5 * np.abs(yref).max()
+
+
+def test_working_set_stays_within_the_plan(btf_like):
+    big = np.repeat(btf_like, 4, axis=0)  # 48 x 11 x 3 x 9 x 10 uint8
+    ranks = (6, 4, 3, 3, 3)
+    tracemalloc.start()
+    try:
+        t = ttcore.tucker(big, ranks=ranks)
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    assert peak <= plan_memory(big.shape, t.ranks, 3, 4)
+
+
+def test_refuses_up_front_when_memory_would_not_fit(btf_like, monkeypatch):
+    monkeypatch.setenv("TTBTF_MAX_BYTES", "1000")
+    calls = []
+    with pytest.raises(InsufficientMemoryError, match="GiB"):
+        ttcore.tucker(btf_like, ranks=(4, 4, 3, 3, 3), progress=lambda f, m: calls.append(f))
+    assert calls == []
+
+
+# ---- decoding -----------------------------------------------------------------
+
+@pytest.fixture
+def small_tucker(rng, btf_like):
+    return ttcore.tucker(btf_like, ranks=(5, 4, 2, 3, 4), iters=1)
+
+
+def test_evaluate_fibers_slice_full_equal_dense(small_tucker, rng):
+    t = small_tucker
+    ref = dense(t)
+    assert np.abs(t.full() - ref).max() < 1e-3
+    idx = np.stack([rng.integers(0, s, 200) for s in t.shape], axis=1)
+    assert np.abs(t.evaluate(idx) - ref[tuple(idx.T)]).max() < 1e-3
+    for axis in range(t.ndim):
+        fib = t.fibers(idx, axis)
+        want = _fibre_ref(ref, idx, axis)
+        assert fib.shape == (len(idx), t.shape[axis])
+        assert np.abs(fib - want).max() < 1e-3
+    assert np.abs(t.slice({3: 2, 4: 7}) - ref[:, :, :, 2, 7]).max() < 1e-3
+    assert np.abs(t.slice({0: 1, 2: 2}) - ref[1, :, 2]).max() < 1e-3
+    assert t.slice({k: 0 for k in range(5)}).shape == ()
+    assert t.evaluate(np.zeros((0, 5), int)).shape == (0,)
+
+
+def _fibre_ref(ref, idx, axis):
+    out = []
+    for row in idx:
+        key = tuple(slice(None) if k == axis else int(i) for k, i in enumerate(row))
+        out.append(ref[key])
+    return np.array(out)
+
+
+def test_float16_storage_is_balanced_and_storage_error_measured(rng):
+    # Values near 60000 on 20k entries: the leading core entry (~ ||A||) overflows float16.
+    a = 6e4 * (1 + 0.05 * rng.standard_normal((20, 18, 3, 9, 8))).astype(np.float32)
+    t = ttcore.tucker(a, ranks=(5, 5, 3, 4, 4))
+    assert np.abs(t.core).max() > np.finfo(np.float16).max
+    h = t.astype("float16")
+    assert h.core.dtype == np.float16 and all(f.dtype == np.float16 for f in h.factors)
+    assert all(np.isfinite(x).all() for x in [h.core, *h.factors])
+    measured = rel(dense(h), dense(t))
+    assert 0 < h.storage_error < 2e-3
+    assert h.storage_error == pytest.approx(measured, rel=1e-3)
+    assert h.nbytes() == t.nbytes("float16") == 2 * t.n_params
+    assert np.abs(h.evaluate([[1, 2, 0, 3, 4]]) - dense(t)[1, 2, 0, 3, 4]) < 2e-3 * 6e4
+
+
+# ---- accounting ---------------------------------------------------------------
+
+TABLE1 = [  # N-SVD rows of the seed paper: ranks, operations, space (MB)
+    ((96, 96, 3, 30, 30), 50_028_537, 47.6),
+    ((71, 71, 3, 22, 22), 14_743_781, 14.0),
+    ((93, 93, 3, 30, 30), 46_958_637, 44.6),
+    ((111, 111, 3, 35, 35), 90_971_227, 86.5),
+    ((74, 74, 3, 23, 23), 17_500_030, 16.7),
+    ((78, 78, 3, 25, 25), 22_963_322, 21.8),
+]
+UBO = (256, 256, 3, 81, 81)
+
+
+def _stub(ranks, shape=UBO):
+    z = np.float32(0)
+    return Tucker(np.broadcast_to(z, ranks),
+                  [np.broadcast_to(z, (i, r)) for i, r in zip(shape, ranks)])
+
+
+@pytest.mark.parametrize(("ranks", "ops", "mb"), TABLE1)
+def test_ops_and_size_reproduce_the_papers_table1(ranks, ops, mb):
+    t = _stub(ranks)
+    assert t.ops_per_texel() == ops
+    assert round(t.nbytes() / 2**20, 1) == mb
+    assert t.compression_ratio() == pytest.approx(math.prod(UBO) / t.nbytes())
+
+
+def test_ops_formula_parts():
+    # one scalar: every mode contracted, (2R-1) x the core entries left each time
+    t = _stub((2, 3, 4), (5, 5, 5))
+    assert t.ops_per_texel(colour_axis=None) == 3 * 12 + 5 * 4 + 7
+    with pytest.raises(ValueError, match="colour_axis"):
+        t.ops_per_texel(colour_axis=3)
+
+
+def test_paper_ranks_for_a_size_and_for_an_error(btf_like):
+    assert paper_ranks(UBO, target_nbytes=int(47.6 * 2**20)) == (96, 96, 3, 30, 30)
+    assert paper_ranks(UBO, target_nbytes=int(14.1 * 2**20)) == (71, 71, 3, 22, 22)
+    r = paper_ranks(btf_like.shape, target_error=0.08, array=btf_like)
+    assert r[2] == 3
+    assert ttcore.tucker(btf_like, ranks=r, iters=0).error <= 0.08
+    smaller = tk._paper_shape_ranks(btf_like.shape, r[0] - 1, 2)
+    if r[0] > 1:
+        assert ttcore.tucker(btf_like, ranks=smaller, iters=0).error > 0.08
+    loose = paper_ranks(btf_like.shape, target_error=0.08, array=btf_like, refine=False)
+    assert loose[0] >= r[0]
+    with pytest.raises(ValueError, match="exactly one"):
+        paper_ranks(UBO)
+    with pytest.raises(ValueError, match="array"):
+        paper_ranks(UBO, target_error=0.1)
+    with pytest.raises(ValueError, match="smallest"):
+        paper_ranks(UBO, target_nbytes=10)
+
+
+# ---- serialisation ------------------------------------------------------------
+
+def test_to_arrays_from_arrays_roundtrip(small_tucker):
+    h = small_tucker.astype(np.float16)
+    meta, arrays = h.to_arrays()
+    import json
+    meta = json.loads(json.dumps(meta))
+    back = Tucker.from_arrays(meta, arrays)
+    assert back.shape == h.shape and back.ranks == h.ranks
+    assert back.error == h.error and back.storage_error == h.storage_error
+    assert back.errors_per_iteration == h.errors_per_iteration
+    np.testing.assert_array_equal(back.full(), h.full())
+    bad = dict(arrays, factor1=arrays["factor1"][:-1])
+    with pytest.raises(ValueError, match="factor1"):
+        Tucker.from_arrays(meta, bad)
+    with pytest.raises(ValueError, match="missing"):
+        Tucker.from_arrays(meta, {"core": arrays["core"]})
+    with pytest.raises(ValueError, match="tt"):
+        Tucker.from_arrays(dict(meta, method="tt"), arrays)
+
+
+# ---- bad input ----------------------------------------------------------------
+
+def test_ranks_larger_than_a_mode_clip_with_a_warning(rng):
+    a = rng.random((6, 5, 3, 4))
+    with pytest.warns(UserWarning, match="clipped"):
+        t = ttcore.tucker(a, ranks=(9, 2, 7, 4))
+    assert t.ranks == (6, 2, 3, 4)
+    with pytest.warns(UserWarning, match="clipped"):
+        assert ttcore.tucker(a, ranks=5).ranks == (5, 5, 3, 4)
+
+
+@pytest.mark.parametrize(("kwargs", "match"), [
+    ({}, "exactly one"),
+    ({"ranks": 2, "eps": 0.1}, "exactly one"),
+    ({"ranks": (2, 2)}, "one per mode"),
+    ({"ranks": (2, 0, 2)}, ">= 1"),
+    ({"ranks": "abc"}, "ranks"),
+    ({"eps": 1.5}, r"\[0, 1\)"),
+    ({"ranks": 2, "iters": -1}, "iters"),
+    ({"ranks": 2, "tol": -1.0}, "tol"),
+])
+def test_bad_arguments_are_refused(rng, kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        ttcore.tucker(rng.random((4, 5, 3)), **kwargs)
+
+
+def test_bad_arrays_are_refused():
+    with pytest.raises(ValueError, match="0-d"):
+        ttcore.tucker(np.float32(3), ranks=1)
+    with pytest.raises(ValueError, match="NaN"):
+        ttcore.tucker(np.array([[1.0, np.nan], [0, 1]]), ranks=1)
+    with pytest.raises(ValueError, match="zeros"):
+        ttcore.tucker(np.zeros((3, 4)), ranks=1)
+
+
+def test_bad_queries_are_refused(small_tucker):
+    with pytest.raises(IndexError, match="axis 3"):
+        small_tucker.evaluate([[0, 0, 0, 99, 0]])
+    with pytest.raises(ValueError, match="shape"):
+        small_tucker.evaluate([[0, 0, 0]])
+    with pytest.raises(ValueError, match="axis"):
+        small_tucker.fibers([[0, 0, 0, 0, 0]], axis=7)
+    with pytest.raises(IndexError, match="axis 1"):
+        small_tucker.slice({1: 50})
+    with pytest.raises(ValueError, match="one factor per mode"):
+        Tucker(np.zeros((2, 2)), [np.zeros((3, 2))])
+
+
+# ---- progress and cancellation ------------------------------------------------
+
+def test_progress_is_reported_per_block_and_cancellation_is_prompt(btf_like, monkeypatch):
+    monkeypatch.setattr(tk, "BLOCK_VALUES", 256)
+    seen = []
+
+    def record(fraction, message):
+        seen.append(fraction)
+
+    ttcore.tucker(btf_like, ranks=(4, 4, 3, 3, 3), progress=record)
+    assert len(seen) > 100 and seen[-1] == 1.0
+    assert all(b >= a - 1e-12 for a, b in zip(seen, seen[1:]))
+
+    calls = []
+
+    def stop_in_first_gram(fraction, message):
+        calls.append(message)
+        return not message.startswith("HOSVD: Gram")
+
+    with pytest.raises(Cancelled):
+        ttcore.tucker(btf_like, ranks=(4, 4, 3, 3, 3), progress=stop_in_first_gram)
+    assert calls[-1].startswith("HOSVD: Gram") and sum(c.startswith("HOSVD") for c in calls) == 1
+
+
+def test_public_names():
+    assert ttcore.tucker is tucker_fn
+    assert issubclass(ttcore.Tucker, ttcore.Decomposition)
+    assert ttcore.Tucker.method == "tucker"
