@@ -2,5 +2,21 @@
 
 from .dataset import AXES, BTF, Encoding
 from .directions import Directions, bonn81
+from .errors import BTFFormatError
+from .imagestack import read_imagestack, save_imagestack
+from .io import load
+from .ubo2003 import read_ubo2003, save_ubo2003
 
-__all__ = ["AXES", "BTF", "Directions", "Encoding", "bonn81"]
+__all__ = [
+    "AXES",
+    "BTF",
+    "BTFFormatError",
+    "Directions",
+    "Encoding",
+    "bonn81",
+    "load",
+    "read_imagestack",
+    "read_ubo2003",
+    "save_imagestack",
+    "save_ubo2003",
+]

@@ -1,0 +1,51 @@
+"""Errors raised by the BTF readers and writers."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+__all__ = ["BTFFormatError"]
+
+#: How many offending names an error message lists per category before summarising.
+MAX_LISTED = 12
+
+
+class BTFFormatError(ValueError):
+    """A BTF source is malformed: unreadable, incomplete, inconsistent or hostile.
+
+    Besides the message, the offending names are kept for programs:
+
+    Attributes
+    ----------
+    source
+        The path that was being read.
+    missing, duplicated, unparseable, refused, corrupt
+        Names (or descriptions) in each category; empty when not applicable.
+    """
+
+    def __init__(self, source: object, summary: str, *, missing: Sequence[str] = (),
+                 duplicated: Sequence[str] = (), unparseable: Sequence[str] = (),
+                 refused: Sequence[str] = (), corrupt: Sequence[str] = (),
+                 hint: str = "") -> None:
+        self.source = str(source)
+        self.missing = list(missing)
+        self.duplicated = list(duplicated)
+        self.unparseable = list(unparseable)
+        self.refused = list(refused)
+        self.corrupt = list(corrupt)
+        parts = [f"{self.source}: {summary}"]
+        for label, names in (("missing", self.missing), ("duplicated", self.duplicated),
+                             ("unparseable names", self.unparseable),
+                             ("refused entries", self.refused), ("unreadable", self.corrupt)):
+            if names:
+                parts.append(f"{len(names)} {label}: {listing(names)}")
+        if hint:
+            parts.append(hint)
+        super().__init__("; ".join(parts))
+
+
+def listing(names: Sequence[str], limit: int = MAX_LISTED) -> str:
+    """``'a', 'b', ... and N more`` for an error message."""
+    shown = ", ".join(repr(n) for n in names[:limit])
+    more = len(names) - limit
+    return shown + (f" ... and {more} more" if more > 0 else "")
