@@ -694,33 +694,84 @@ class TensorTrain(Decomposition):
         return got
 
     def _right(self, b: int) -> np.ndarray:
-        """Suffix product of cores ``b..N-1`` as ``(R_b, I_b ... I_{N-1})``."""
+        """Suffix product of cores ``b..N-1``, transposed: ``(I_b ... I_{N-1}, R_b)``.
+
+        Stored with the multi-index as rows so a batch of queries gathers rows.
+        """
         n_cores = len(self._cores)
         if b == n_cores - 1:
-            return self._fcores[b][:, :, 0]
+            got = self._right_cache.get(b)
+            if got is None:
+                got = np.ascontiguousarray(self._fcores[b][:, :, 0].T)
+                self._right_cache[b] = got
+            return got
         got = self._right_cache.get(b)
         if got is None:
-            nxt = self._right(b + 1)
+            nxt = self._right(b + 1)  # (P', R_{b+1})
             core = self._fcores[b]
             r, n, s = core.shape
-            got = (core.reshape(r * n, s) @ nxt).reshape(r, -1)
+            prod = nxt @ core.reshape(r * n, s).T  # (P', r * n)
+            got = np.ascontiguousarray(
+                prod.reshape(-1, r, n).transpose(2, 0, 1)).reshape(-1, r)  # (n * P', r)
             self._right_cache[b] = got
         return got
 
-    def _split(self, lo: int, hi: int) -> tuple[int, int]:
-        """Cached prefix length ``a <= lo`` and suffix start ``b >= hi`` for random access."""
+    #: Largest prefix/suffix product cached for random access, in elements (float32: 16 MiB).
+    cache_limit: int = _CACHE_ELEMS
+    #: Cost of one extra GEMM call in multiply-adds (Python and BLAS call overhead).
+    _CALL_COST = 25_000
+
+    def _plan(self, fibre: int | None, mrows: int) -> tuple[int, int, bool]:
+        """Cheapest ``(a, b, expand)`` for ``mrows`` queries.
+
+        Cores ``0..a-1`` are answered by a cached prefix product, cores
+        ``b..N-1`` by a cached suffix product, the cores between by one GEMM
+        per distinct index. A fibre is either carried through the middle cores
+        (``expand=False``) or expanded into one query per fibre entry so it can
+        come from a cache too (``expand=True``). Caches are built once and kept.
+        """
         dims = [c.shape[1] for c in self._cores]
         ranks = [c.shape[0] for c in self._cores] + [1]
-        a, size = 0, 1
-        while a < lo and size * dims[a] * ranks[a + 1] <= _CACHE_ELEMS:
-            size *= dims[a]
-            a += 1
         n_cores = len(dims)
-        b, size = n_cores, 1
-        while b > max(hi, a) and size * dims[b - 1] * ranks[b - 1] <= _CACHE_ELEMS:
-            size *= dims[b - 1]
-            b -= 1
-        return a, b
+        limit = self.cache_limit
+        left_ok = [True, True]
+        size = dims[0]
+        for a in range(2, n_cores + 1):
+            size *= dims[a - 1]
+            left_ok.append(size * ranks[a] <= limit)
+        right_ok = [False] * (n_cores + 1)
+        right_ok[n_cores] = right_ok[n_cores - 1] = True
+        size = dims[n_cores - 1]
+        for b in range(n_cores - 2, -1, -1):
+            size *= dims[b]
+            right_ok[b] = size * ranks[b] <= limit
+
+        def cost(a: int, b: int, rows: int, fib: int | None) -> float:
+            total = float(rows) * ranks[a]  # gathering the prefix rows
+            rep = 1
+            for k in range(a, b):
+                if k == fib:
+                    total += rows * ranks[k] * dims[k] * ranks[k + 1] + self._CALL_COST
+                    rep = dims[k]
+                else:
+                    total += rows * rep * ranks[k] * ranks[k + 1]
+                    total += min(rows * rep, dims[k]) * self._CALL_COST
+            return total + rows * rep * ranks[b]  # the final dot with the suffix
+
+        best: tuple[float, int, int, bool] = (math.inf, 1, n_cores, False)
+        options = [(False, fibre)] if fibre is None else [(False, fibre), (True, None)]
+        for expand, fib in options:
+            rows = mrows * (dims[fibre] if expand and fibre is not None else 1)
+            for a in range(0, n_cores + 1):
+                if not left_ok[a] or (fib is not None and a > fib):
+                    continue
+                for b in range(a, n_cores + 1):
+                    if not right_ok[b] or (fib is not None and b <= fib):
+                        continue
+                    c = cost(a, b, rows, fib)
+                    if c < best[0]:
+                        best = (c, a, b, expand)
+        return best[1], best[2], best[3]
 
     def _eval_tt(self, t: np.ndarray, fibre: int | None = None) -> np.ndarray:
         """Values (or fibres along TT position ``fibre``) at TT-ordered indices ``t``."""
@@ -730,8 +781,19 @@ class TensorTrain(Decomposition):
         mrows = t.shape[0]
         if mrows == 0:
             return np.empty((0, dims[fibre]) if fibre is not None else (0,), cores[0].dtype)
-        lo, hi = (fibre, fibre + 1) if fibre is not None else (n_cores, n_cores)
-        a, b = self._split(lo, hi)
+        a, b, expand = self._plan(fibre, mrows)
+        if expand and fibre is not None:
+            n = dims[fibre]
+            t = np.repeat(t, n, axis=0)
+            t[:, fibre] = np.tile(np.arange(n), mrows)
+            return self._chain(t, a, b, None).reshape(mrows, n)
+        return self._chain(t, a, b, fibre)
+
+    def _chain(self, t: np.ndarray, a: int, b: int, fibre: int | None) -> np.ndarray:
+        cores = self._fcores
+        n_cores = len(cores)
+        dims = [c.shape[1] for c in cores]
+        mrows = t.shape[0]
         if a > 0:
             lin = np.ravel_multi_index(tuple(t[:, :a].T), dims[:a]) if a > 1 else t[:, 0]
             v = self._left(a)[lin]
@@ -750,7 +812,7 @@ class TensorTrain(Decomposition):
         if b < n_cores:
             lin = np.ravel_multi_index(tuple(t[:, b:].T), dims[b:]) if b < n_cores - 1 \
                 else t[:, b]
-            w = self._right(b)[:, lin].T  # (M, R_b)
+            w = self._right(b)[lin]  # (M, R_b)
         else:
             w = None
         if fibre is not None:
