@@ -203,8 +203,8 @@ def main(argv: list[str] | None = None) -> int:
     slicer = fresh(tt)
     t_slice_cold, img = timed(lambda: slicer.slice({3: vls[0][0], 4: vls[0][1]}))
     times = []
-    for v, l in vls:
-        t, img = timed(lambda v=v, l=l: slicer.slice({3: v, 4: l}))
+    for v, li in vls:
+        t, img = timed(lambda v=v, li=li: slicer.slice({3: v, 4: li}))
         times.append(t)
     t_slice = float(np.median(times))
     print(f"\nfull {img.shape} RGB slice: {1e3 * t_slice:.2f} ms median over 20 (v, l), "

@@ -776,7 +776,6 @@ class TensorTrain(Decomposition):
     def _eval_tt(self, t: np.ndarray, fibre: int | None = None) -> np.ndarray:
         """Values (or fibres along TT position ``fibre``) at TT-ordered indices ``t``."""
         cores = self._fcores
-        n_cores = len(cores)
         dims = [c.shape[1] for c in cores]
         mrows = t.shape[0]
         if mrows == 0:
