@@ -87,6 +87,50 @@ def test_each_factorisation_path_keeps_the_bound(rng, eps, method):
     assert tt.error == pytest.approx(true, rel=2e-3, abs=1e-6)  # + float32 core rounding
 
 
+@pytest.mark.parametrize("eps", [0.02, 0.2])
+@pytest.mark.parametrize("path,knobs", [
+    ("gram32r", {"_PARTIAL_EIGH_MIN": 16, "_PARTIAL_K_MIN": 2}),
+    ("rand", {"_GRAM_MAX": 12}),
+])
+def test_fast_paths_agree_with_dense_reference(rng, monkeypatch, eps, path, knobs):
+    a = smooth_tensor(rng, (9, 10, 11, 8)).astype(np.float32)
+    ref = tt_svd(a, eps)
+    for knob, value in knobs.items():
+        monkeypatch.setattr(ttmod, knob, value)
+    fast = tt_svd(a, eps)
+    assert any(m.startswith(path) for m in fast.methods)
+    true = rel_err(a, fast.full())
+    assert true <= eps + 1e-6
+    assert fast.error == pytest.approx(true, rel=2e-3)
+    # randomized bases are never better than the optimal one, and not much worse here
+    assert sum(fast.ranks) >= sum(ref.ranks) - 1
+    assert fast.n_params <= 1.3 * ref.n_params
+
+
+def test_randomized_path_with_rank_cap_reports_exact_error(rng, monkeypatch):
+    monkeypatch.setattr(ttmod, "_GRAM_MAX", 12)
+    a = rng.standard_normal((14, 15, 13)).astype(np.float32)
+    tt = tt_svd(a, 0.01, max_rank=5)
+    assert "rand32" in tt.methods or "rand64" in tt.methods
+    assert tt.rank_capped and max(tt.ranks) <= 5
+    assert tt.error == pytest.approx(rel_err(a, tt.full()), rel=1e-4)
+
+
+def test_partial_eigensolver_falls_back_to_full(rng, monkeypatch):
+    monkeypatch.setattr(ttmod, "_PARTIAL_EIGH_MIN", 16)
+    monkeypatch.setattr(ttmod, "_PARTIAL_K_MIN", 8)
+    q = np.linalg.qr(rng.standard_normal((300, 300)))[0]
+    gram = ((q * 0.9 ** np.arange(300)) @ q.T).astype(np.float32)  # decaying spectrum
+    norm2 = float(np.trace(gram.astype(np.float64)))
+    # a budget only reached near full rank: the subspace would need > half the size
+    lam, vec, partial = ttmod._eigh_desc(gram.copy(), norm2, 1e-6 * norm2, None)
+    assert not partial and vec.shape == (300, 300)
+    lam2, vec2, partial2 = ttmod._eigh_desc(gram.copy(), norm2, 0.01 * norm2, None)
+    assert partial2 and vec2.shape[1] < 150
+    np.testing.assert_allclose(lam2[:10], lam[:10], rtol=1e-3)
+    assert np.all(lam2 <= lam[:lam2.size] * (1 + 1e-4))  # Ritz values never overshoot
+
+
 def test_float32_gram_falls_back_when_budget_is_below_precision(rng):
     a = smooth_tensor(rng, (6, 7, 8)).astype(np.float32)
     loose = tt_svd(a, 0.2)

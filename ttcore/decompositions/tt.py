@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import logging
 import math
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from typing import Any, Literal
 
 import numpy as np
@@ -55,6 +55,11 @@ _GRAM32_MIN_BUDGET = 1e-4
 _GRAM64_MIN_BUDGET = 1e-11
 #: Largest cache of a prefix/suffix product kept for random access (elements).
 _CACHE_ELEMS = 1 << 22
+#: Gram matrices at least this large get a randomized partial eigensolver first.
+_PARTIAL_EIGH_MIN = 1024
+_PARTIAL_K_MIN = 64
+#: Short sides above this use the randomized range finder instead of a Gram matrix.
+_GRAM_MAX = 8192
 _FLOAT16_MAX = float(np.finfo(np.float16).max)
 
 
@@ -114,6 +119,24 @@ class _Matrix:
                 blk = t[(slice(None),) + outer + (slice(a, b),)]
                 blk = np.ascontiguousarray(blk, dtype=dtype).reshape(m, -1)
                 yield (base + a) * inner, (base + b) * inner, blk
+
+    def matmul(self, x: np.ndarray, tick: Callable[[], None] | None = None) -> np.ndarray:
+        """``M @ x`` for ``x`` of shape ``(n, b)``, block by block in ``x``'s dtype."""
+        out = np.zeros((self.m, x.shape[1]), dtype=x.dtype)
+        for a, b, blk in self.col_blocks(x.dtype):
+            out += blk @ x[a:b]
+            if tick is not None:
+                tick()
+        return out
+
+    def rmatmul(self, y: np.ndarray, tick: Callable[[], None] | None = None) -> np.ndarray:
+        """``M.T @ y`` for ``y`` of shape ``(m, b)``, block by block in ``y``'s dtype."""
+        out = np.empty((self.n, y.shape[1]), dtype=y.dtype)
+        for a, b, blk in self.col_blocks(y.dtype):
+            out[a:b] = blk.T @ y
+            if tick is not None:
+                tick()
+        return out
 
     def row_blocks(self, dtype: np.dtype, max_elems: int = _BLOCK_ELEMS
                    ) -> Iterator[tuple[int, int, np.ndarray]]:
@@ -176,6 +199,46 @@ def _select_rank(eigvals_desc: np.ndarray, norm2: float, allowance: float,
     return r, capped
 
 
+def _subspace_eigh(gram: np.ndarray, k: int, iters: int = 2) -> tuple[np.ndarray, np.ndarray]:
+    """Top-``k`` eigenpairs of a symmetric PSD matrix by randomized subspace iteration.
+
+    Rayleigh-Ritz on the subspace after ``iters`` power steps; Ritz values
+    never exceed the true eigenvalues, so a tail predicted from them errs on
+    the safe side. Deterministic (fixed seed).
+    """
+    s = gram.shape[0]
+    rng = np.random.default_rng(0x5EED)
+    q = np.linalg.qr(gram @ rng.standard_normal((s, k)).astype(gram.dtype))[0]
+    for _ in range(iters):
+        q = np.linalg.qr(gram @ q)[0]
+    t = q.T @ (gram @ q)
+    t = (t + t.T) * 0.5
+    lam, w = scipy.linalg.eigh(t, check_finite=False)
+    return lam[::-1], q @ w[:, ::-1]
+
+
+def _eigh_desc(gram: np.ndarray, norm2: float, allowance: float, max_rank: int | None,
+               full: bool = False) -> tuple[np.ndarray, np.ndarray, bool]:
+    """Eigenpairs of the Gram matrix in descending order, possibly only the leading ones.
+
+    For large matrices whose needed rank is a small part of the size, a
+    randomized subspace iteration (a few GEMMs) replaces the full ``eigh``
+    (whose tridiagonalisation is slow, memory-bound BLAS-2). The subspace grows
+    until the predicted rank uses at most 80% of it. Returns ``(lam, vec, partial)``.
+    """
+    s = gram.shape[0]
+    if not full and s >= _PARTIAL_EIGH_MIN:
+        k = max(_PARTIAL_K_MIN, s // 8)
+        while 2 * k < s:
+            lam, vec = _subspace_eigh(gram, k)
+            r, capped = _select_rank(lam, norm2, allowance, max_rank)
+            if r <= 0.8 * k:
+                return lam, vec, True
+            k *= 2
+    lam, vec = scipy.linalg.eigh(gram, overwrite_a=not full, check_finite=False, driver="evd")
+    return lam[::-1], vec[:, ::-1], False
+
+
 def _truncate(mat: _Matrix, norm2: float | None, rel: float, max_rank: int | None,
               dtype: np.dtype, progress: ProgressCallback | None, label: str) -> _Truncation:
     """Truncate ``mat`` to the smallest rank whose measured discarded energy fits the budget.
@@ -193,6 +256,8 @@ def _truncate(mat: _Matrix, norm2: float | None, rel: float, max_rank: int | Non
         gdtype = np.dtype(np.float64)
     else:
         return _truncate_svd(mat, rel, max_rank, dtype, progress, label)
+    if s > _GRAM_MAX:
+        return _truncate_rand(mat, norm2, rel, max_rank, dtype, gdtype, progress, label)
 
     itemsize = gdtype.itemsize
     # Gram (float64 accumulation when small), eigh copy + vectors + workspace, output <= M
@@ -216,9 +281,7 @@ def _truncate(mat: _Matrix, norm2: float | None, rel: float, max_rank: int | Non
     allowance = rel * norm2
     gram = gram.astype(gdtype, copy=False)
     report(progress, 0.6, f"{label}: eigendecomposition ({s} x {s})")
-    lam, vec = scipy.linalg.eigh(gram, overwrite_a=True, check_finite=False, driver="evd")
-    del gram
-    lam, vec = lam[::-1], vec[:, ::-1]
+    lam, vec, partial = _eigh_desc(gram, norm2, allowance, max_rank)
     r, capped = _select_rank(lam, norm2, allowance, max_rank)
     report(progress, 0.8, f"{label}: projecting onto rank {r}")
 
@@ -264,10 +327,92 @@ def _truncate(mat: _Matrix, norm2: float | None, rel: float, max_rank: int | Non
                 break
         log.debug("%s: measured tail %.3g > budget %.3g at rank %d; trying %d",
                   label, discarded, allowance, r, new_r)
+        if new_r > vec.shape[1]:  # the partial eigenbasis is exhausted: complete it
+            lam, vec, partial = _eigh_desc(gram, norm2, allowance, max_rank, full=True)
         r = new_r
-    method = "gram32" if gdtype == np.float32 else "gram64"
+    del gram
+    method = ("gram32" if gdtype == np.float32 else "gram64") + ("r" if partial else "")
     return _Truncation(u, c, norm2, kept, capped and discarded > allowance, method,
                        same_values=gdtype == dtype and r < s)
+
+
+def _orth_against(y: np.ndarray, q: np.ndarray | None) -> np.ndarray:
+    """Orthonormal basis of ``y`` after removing its part in ``range(q)`` (twice, for stability)."""
+    if q is not None and q.shape[1]:
+        for _ in range(2):
+            y = y - q @ (q.T @ y)
+    return np.linalg.qr(y)[0]
+
+
+def _truncate_rand(mat: _Matrix, norm2: float | None, rel: float, max_rank: int | None,
+                   dtype: np.dtype, gdtype: np.dtype, progress: ProgressCallback | None,
+                   label: str, power: int = 1, block: int = 256) -> _Truncation:
+    """Adaptive randomized range finder (blocked QB with an exact error indicator).
+
+    Builds an orthonormal ``Q`` block by block (Gaussian test matrix, ``power``
+    subspace iterations, re-orthogonalised against the previous blocks) until
+    ``||M||^2 - ||Q^T M||^2`` - the energy outside ``range(Q)``, exact because
+    ``Q`` is orthonormal - is at most half the budget, then truncates
+    ``B = Q^T M`` optimally with a small SVD. The discarded energy is
+    ``(||M||^2 - ||B||^2) + sum of the dropped singular values of B squared``:
+    both terms are measured, neither is estimated. Used when the short side is
+    too large for a Gram matrix (the full-size BTF's second unfolding).
+    """
+    m, n = mat.shape
+    s = min(m, n)
+    k_cap = s if max_rank is None else min(s, max_rank + max(16, max_rank // 10))
+    work = gdtype.itemsize * (k_cap * (m + n) * 2 + 4 * block * (m + n) + 2 * _BLOCK_ELEMS)
+    check_memory(int(work), f"{label} (randomized, rank <= {k_cap})")
+    if norm2 is None:
+        norm2 = sum(_sq_norm(blk) for _, _, blk in mat.col_blocks(gdtype))
+    allowance = rel * norm2
+    rng = np.random.default_rng(0x5EED)
+    q: np.ndarray | None = None
+    b_rows: list[np.ndarray] = []
+    captured = 0.0
+    step = min(block, k_cap)
+
+    def tick() -> None:
+        k_now = 0 if q is None else q.shape[1]
+        report(progress, 0.9 * min(1.0, k_now / max(1, k_cap)), f"{label}: range finder, "
+               f"rank {k_now}")
+
+    while True:
+        y = mat.matmul(rng.standard_normal((n, step)).astype(gdtype), tick)
+        for _ in range(power):
+            y = _orth_against(y, q)
+            y = mat.matmul(_orth_against(mat.rmatmul(y, tick), None), tick)
+        qi = _orth_against(y, q)
+        bi = mat.rmatmul(qi, tick).T  # Q_i^T M
+        q = qi if q is None else np.hstack([q, qi])
+        b_rows.append(bi)
+        captured += _sq_norm(bi)
+        k = q.shape[1]
+        outside = max(0.0, norm2 - captured)
+        log.debug("%s: range finder rank %d, energy outside %.3g (budget %.3g)", label, k,
+                  outside, allowance)
+        if outside <= 0.5 * allowance or k >= k_cap:
+            break
+        step = min(k_cap - k, 2 * step)
+    bmat = np.vstack(b_rows)
+    del b_rows
+    ub, sb, vbt = scipy.linalg.svd(bmat, full_matrices=False, check_finite=False)
+    del bmat
+    sb2 = sb.astype(np.float64) ** 2
+    outside = max(0.0, norm2 - captured)
+    tails = outside + (np.sum(sb2) - np.cumsum(sb2))  # discarded at rank 1, 2, ...
+    fits = np.flatnonzero(tails <= allowance)
+    r = int(fits[0]) + 1 if fits.size else len(sb)
+    capped = False
+    if max_rank is not None and r > max_rank:
+        r, capped = max_rank, True
+    u = _orthonormalize(q @ ub[:, :r]) if gdtype == np.float32 else q @ ub[:, :r]
+    c = (sb[:r, None] * vbt[:r]).astype(dtype)
+    discarded = float(outside + np.sum(sb2[r:]))
+    report(progress, 1.0, f"{label}: rank {r}")
+    return _Truncation(np.ascontiguousarray(u, dtype=dtype), c, norm2,
+                       max(0.0, norm2 - discarded), capped and discarded > allowance,
+                       "rand32" if gdtype == np.float32 else "rand64", same_values=False)
 
 
 def _truncate_svd(mat: _Matrix, rel: float, max_rank: int | None,
