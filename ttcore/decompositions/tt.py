@@ -8,20 +8,32 @@ tensor's axes) chosen at compression time; every query of a
 
 Algorithm notes (see :func:`tt_svd`):
 
-- Each TT-SVD step truncates one unfolding. The truncation is computed from the
-  Gram matrix of the unfolding's short side (one ``syrk`` plus one ``eigh``,
-  far cheaper than a dense SVD of a wide matrix), in float32 when the error
-  budget of the step is large compared with float32 rounding, else in float64,
-  else by an exact float64 SVD.
+- Each TT-SVD step truncates one unfolding ``M`` (``m x n``, short side ``s``).
+  The basis comes from the Gram matrix of the short side (one ``syrk``): a full
+  ``eigh`` for small ``s``, a randomized subspace iteration on the Gram (a few
+  GEMMs) when ``s >= 1024`` and the needed rank is a small part of ``s``, and
+  an adaptive randomized range finder on ``M`` itself (blocked QB) when ``s``
+  is too large for a Gram matrix (``s > 8192``, e.g. the second unfolding of a
+  full-size BTF). Float32 is used when the step's budget is at least ``1e-4``
+  of ``||M||^2`` (float32 rounding of the measured energy is then far below the
+  budget), float64 below that, and an exact float64 SVD when even a float64
+  Gram could not resolve the tail (``< 1e-11``, e.g. ``eps = 0``).
 - Whatever method picked the basis, the discarded energy is *measured*:
-  ``||M||^2 - ||U^T M||^2`` with an orthonormal ``U``, accumulated in float64.
+  ``||M||^2 - ||U^T M||^2`` with an orthonormal ``U`` (re-orthonormalised in
+  float64), accumulated in float64. If it exceeds the step's budget the rank
+  grows until it fits, so the guarantee never rests on estimated eigenvalues.
   The reported ``error`` is the root of the summed measured energies over
-  ``||A||``, which is the exact TT error up to float rounding because the left
-  cores are orthonormal. If the measured energy exceeds the step's budget the
-  rank grows until it fits (the guarantee never rests on the eigenvalues).
+  ``||A||``: the exact TT error, because the left cores are orthonormal, up to
+  float rounding (the measurement has an absolute floor of about
+  ``sqrt(N * 1e-7)`` in float32 and the cores are rounded to float32 once).
 - The input is read in blocks converted to the compute dtype on the fly, so a
-  uint8 input never gets a full-size float32 copy; a mode order is applied by a
-  strided view, not a permuted copy.
+  uint8 input never gets a full-size float32 copy, and a mode order is applied
+  by a strided view, not a permuted copy. Each step checks its planned working
+  set (from the shapes and the worst-case rank) with
+  :func:`ttcore._validate.check_memory` before it allocates.
+- Progress is reported between blocks of every pass (Gram, projection, range
+  finder), so cancellation takes effect within one block's work; the only
+  uninterruptible calls are LAPACK's (one ``eigh`` of at most ``8192 x 8192``).
 """
 
 from __future__ import annotations
@@ -91,15 +103,30 @@ class _Matrix:
 
     def col_blocks(self, dtype: np.dtype, max_elems: int = _BLOCK_ELEMS
                    ) -> Iterator[tuple[int, int, np.ndarray]]:
-        """Yield ``(c0, c1, block)`` with ``block = M[:, c0:c1]`` as C-contiguous ``dtype``."""
+        """Yield ``(c0, c1, block)`` with ``block = M[:, c0:c1]`` in ``dtype``.
+
+        A block is a view when no conversion is needed; a converted block lives
+        in a buffer that is reused for the next block, so consume each block
+        before advancing the iterator.
+        """
         t, m = self.tensor, self.m
-        dims = t.shape[1:]
-        if t.ndim == 2 and t.flags.c_contiguous and t.dtype == dtype:
+        if t.ndim > 2 and t.flags.c_contiguous:
+            t = t.reshape(m, self.n)  # a view: long contiguous rows convert fastest
+        buf: np.ndarray | None = None
+        if t.ndim == 2:
             step = max(1, max_elems // max(1, m))
             for c0 in range(0, self.n, step):
                 c1 = min(self.n, c0 + step)
-                yield c0, c1, t[:, c0:c1]
+                view = t[:, c0:c1]
+                if view.dtype == dtype:
+                    yield c0, c1, view
+                    continue
+                if buf is None or buf.shape[1] != c1 - c0:
+                    buf = np.empty((m, c1 - c0), dtype=dtype)
+                buf[...] = view
+                yield c0, c1, buf
             return
+        dims = t.shape[1:]
         # smallest j such that one index range along dims[j] keeps blocks small
         inner = 1
         j = len(dims)
@@ -117,8 +144,10 @@ class _Matrix:
             for a in range(0, dims[j], step):
                 b = min(dims[j], a + step)
                 blk = t[(slice(None),) + outer + (slice(a, b),)]
-                blk = np.ascontiguousarray(blk, dtype=dtype).reshape(m, -1)
-                yield (base + a) * inner, (base + b) * inner, blk
+                if buf is None or buf.shape != blk.shape:
+                    buf = np.empty(blk.shape, dtype=dtype)
+                buf[...] = blk  # strided gather + cast in one pass, into a reused buffer
+                yield (base + a) * inner, (base + b) * inner, buf.reshape(m, -1)
 
     def matmul(self, x: np.ndarray, tick: Callable[[], None] | None = None) -> np.ndarray:
         """``M @ x`` for ``x`` of shape ``(n, b)``, block by block in ``x``'s dtype."""
@@ -153,8 +182,8 @@ def _sq_norm(a: np.ndarray, chunk: int = 1 << 22) -> float:
     flat = a.reshape(-1)
     total = 0.0
     for s in range(0, flat.size, chunk):
-        part = flat[s:s + chunk].astype(np.float64)
-        total += float(part @ part)
+        part = flat[s:s + chunk]
+        total += float(np.einsum("i,i->", part, part, dtype=np.float64))
     return total
 
 
@@ -283,22 +312,25 @@ def _truncate(mat: _Matrix, norm2: float | None, rel: float, max_rank: int | Non
     report(progress, 0.6, f"{label}: eigendecomposition ({s} x {s})")
     lam, vec, partial = _eigh_desc(gram, norm2, allowance, max_rank)
     r, capped = _select_rank(lam, norm2, allowance, max_rank)
+    if not capped:  # a small margin over the eigenvalue estimate; measured energies trim it
+        r = min(vec.shape[1], r + max(1, r // 50), max_rank or s)
     report(progress, 0.8, f"{label}: projecting onto rank {r}")
 
     while True:
-        # project in the Gram's precision; measure ||U^T M||^2 before the cast to ``dtype``
+        # project in the Gram's precision; measure the energy of every row of C = U^T M
+        # (exact per basis vector because U is orthonormal) before the cast to ``dtype``
+        row_e = np.zeros(r)
         if wide:
             u = vec[:, :r]
             if gdtype == np.float32:
                 u = _orthonormalize(u)
             u = np.ascontiguousarray(u, dtype=gdtype)
             c = np.empty((r, n), dtype=dtype)
-            kept = 0.0
             for a, b, blk in mat.col_blocks(gdtype):
                 part = u.T @ blk
-                kept += _sq_norm(part)
+                row_e += np.einsum("ij,ij->i", part, part, dtype=np.float64)
                 c[:, a:b] = part
-            u = u.astype(dtype, copy=False)
+                report(progress, 0.8 + 0.2 * b / n, f"{label}: projecting onto rank {r}")
         else:
             v = np.ascontiguousarray(vec[:, :r], dtype=gdtype)
             w = np.empty((m, r), dtype=gdtype)
@@ -310,9 +342,17 @@ def _truncate(mat: _Matrix, norm2: float | None, rel: float, max_rank: int | Non
             c_acc = np.zeros((r, n), dtype=gdtype)
             for a, b, blk in mat.row_blocks(gdtype):
                 c_acc += u[a:b].T @ blk
-            kept = _sq_norm(c_acc)
+            row_e = np.einsum("ij,ij->i", c_acc, c_acc, dtype=np.float64)
             c = c_acc.astype(dtype, copy=False)
-            u = u.astype(dtype, copy=False)
+        cum = np.cumsum(row_e)
+        kept = float(cum[-1])
+        if not capped:
+            # drop trailing basis vectors the measured energies show are not needed
+            fits = np.flatnonzero(norm2 - cum <= allowance)
+            if fits.size and fits[0] + 1 < r:
+                r = int(fits[0]) + 1
+                u, c, kept = u[:, :r], c[:r], float(cum[r - 1])
+        u = np.ascontiguousarray(u, dtype=dtype)
         if r >= s:  # a complete orthonormal basis discards nothing (no float32 noise floor)
             kept = norm2
         discarded = max(0.0, norm2 - kept)
