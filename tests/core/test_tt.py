@@ -480,3 +480,41 @@ def test_rounding_can_be_cancelled(rng):
     tt = tt_svd(smooth_tensor(rng, (5, 6, 7)).astype(np.float32), 0.0)
     with pytest.raises(Cancelled):
         tt.round(0.1, progress=lambda f, m: False)
+
+
+# ---- memory ------------------------------------------------------------------------
+
+def test_uint8_input_is_never_copied_to_float32_in_full(rng, monkeypatch):
+    monkeypatch.setattr(ttmod, "_BLOCK_ELEMS", 1 << 13)
+    a = (smooth_tensor(rng, (5, 80, 6, 10, 10)) * 40 + 100).clip(0, 255).astype(np.uint8)
+    f32 = a.size * 4
+    tracemalloc.start()
+    tt = tt_svd(a, 0.05, order=(1, 0, 2, 3, 4))
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    # blocks are converted one at a time; the first projection C1 (R1 x 3000) is small
+    c1 = tt.ranks[0] * (a.size // 80) * 4
+    assert c1 < 0.25 * f32
+    assert peak < 0.5 * f32  # any full float32 copy of the input alone would exceed f32
+
+
+def test_refused_up_front_when_the_first_step_cannot_fit(monkeypatch):
+    monkeypatch.setenv("TTBTF_MAX_BYTES", str(10**6))
+    a = np.zeros((64, 64, 64), dtype=np.uint8)
+    with pytest.raises(ttcore.InsufficientMemoryError, match="TT-SVD of a"):
+        tt_svd(a, 0.1)
+
+
+def test_randomized_path_refuses_growth_that_cannot_fit(rng, monkeypatch):
+    monkeypatch.setattr(ttmod, "_GRAM_MAX", 12)
+    a = rng.standard_normal((40, 40, 40)).astype(np.float32)
+    monkeypatch.setattr(ttmod, "check_memory", _fake_limit(2_000_000))
+    with pytest.raises(ttcore.InsufficientMemoryError, match="randomized range finder"):
+        tt_svd(a, 0.01)
+
+
+def _fake_limit(limit: int):
+    def check(nbytes: int, what: str, fraction: float = 0.9) -> None:
+        if "randomized" in what and nbytes > limit:
+            raise ttcore.InsufficientMemoryError(f"{what} needs {nbytes} bytes")
+    return check

@@ -101,7 +101,7 @@ class _Matrix:
         """The whole matrix in ``dtype`` (a view when possible)."""
         return np.ascontiguousarray(self.tensor, dtype=dtype).reshape(self.m, self.n)
 
-    def col_blocks(self, dtype: np.dtype, max_elems: int = _BLOCK_ELEMS
+    def col_blocks(self, dtype: np.dtype, max_elems: int | None = None
                    ) -> Iterator[tuple[int, int, np.ndarray]]:
         """Yield ``(c0, c1, block)`` with ``block = M[:, c0:c1]`` in ``dtype``.
 
@@ -110,6 +110,7 @@ class _Matrix:
         before advancing the iterator.
         """
         t, m = self.tensor, self.m
+        max_elems = _BLOCK_ELEMS if max_elems is None else max_elems
         if t.ndim > 2 and t.flags.c_contiguous:
             t = t.reshape(m, self.n)  # a view: long contiguous rows convert fastest
         buf: np.ndarray | None = None
@@ -167,9 +168,10 @@ class _Matrix:
                 tick()
         return out
 
-    def row_blocks(self, dtype: np.dtype, max_elems: int = _BLOCK_ELEMS
+    def row_blocks(self, dtype: np.dtype, max_elems: int | None = None
                    ) -> Iterator[tuple[int, int, np.ndarray]]:
         """Yield ``(r0, r1, block)`` with ``block = M[r0:r1]`` as C-contiguous ``dtype``."""
+        max_elems = _BLOCK_ELEMS if max_elems is None else max_elems
         step = max(1, max_elems // max(1, self.n))
         for r0 in range(0, self.m, step):
             r1 = min(self.m, r0 + step)
@@ -401,8 +403,12 @@ def _truncate_rand(mat: _Matrix, norm2: float | None, rel: float, max_rank: int 
     m, n = mat.shape
     s = min(m, n)
     k_cap = s if max_rank is None else min(s, max_rank + max(16, max_rank // 10))
-    work = gdtype.itemsize * (k_cap * (m + n) * 2 + 4 * block * (m + n) + 2 * _BLOCK_ELEMS)
-    check_memory(int(work), f"{label} (randomized, rank <= {k_cap})")
+    def plan(k: int, step: int) -> None:
+        # Q and B at rank k + step, the new block's temporaries, the final SVD of B
+        kk = k + step
+        work = gdtype.itemsize * (kk * (m + n) * 2 + 4 * step * (m + n) + kk * kk
+                                  + 2 * _BLOCK_ELEMS)
+        check_memory(int(work), f"{label} (randomized range finder, rank {kk})")
     if norm2 is None:
         norm2 = sum(_sq_norm(blk) for _, _, blk in mat.col_blocks(gdtype))
     allowance = rel * norm2
@@ -418,6 +424,7 @@ def _truncate_rand(mat: _Matrix, norm2: float | None, rel: float, max_rank: int 
                f"rank {k_now}")
 
     while True:
+        plan(0 if q is None else q.shape[1], step)  # refused before it allocates
         y = mat.matmul(rng.standard_normal((n, step)).astype(gdtype), tick)
         for _ in range(power):
             y = _orth_against(y, q)
