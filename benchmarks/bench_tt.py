@@ -4,6 +4,7 @@ Run from the repository root::
 
     PYTHONPATH=. python benchmarks/bench_tt.py            # 64 x 64 x 3 x 81 x 81, eps 0.03
     PYTHONPATH=. python benchmarks/bench_tt.py --size 32 --skip-tensorly   # quick look
+    PYTHONPATH=. python benchmarks/bench_tt.py --threads 2                 # BLAS threads
 
 Compares, on a realistic synthetic BTF (benchmarks/_synthetic.py until
 ``ttcore.btf.synthetic`` lands on main):
@@ -32,8 +33,25 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-import psutil
+
+def _threads_from_argv(argv: list[str]) -> str:
+    """``--threads N`` must act before numpy loads OpenBLAS, so it is read here."""
+    for i, arg in enumerate(argv):
+        if arg == "--threads" and i + 1 < len(argv):
+            return argv[i + 1]
+        if arg.startswith("--threads="):
+            return arg.split("=", 1)[1]
+    return os.environ.get("OPENBLAS_NUM_THREADS", "1")
+
+
+# One BLAS thread by default, for every contender alike: on this shared 2-core machine
+# (load average ~10) two OpenBLAS threads made the same tt_svd 10x slower (148 s vs 15 s).
+_THREADS = _threads_from_argv(sys.argv[1:])
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ[_var] = _THREADS
+
+import numpy as np  # noqa: E402
+import psutil  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _synthetic import synthetic_btf  # noqa: E402  (throwaway generator, see its docstring)
@@ -107,10 +125,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--queries", type=int, default=1000, help="random texels")
     ap.add_argument("--skip-tensorly", action="store_true")
     ap.add_argument("--cache", type=Path, help="load/save the synthetic BTF here (.npy)")
+    ap.add_argument("--threads", default=_THREADS,
+                    help="BLAS threads for all contenders (default 1, see above)")
     args = ap.parse_args(argv)
 
-    print(f"machine: {os.cpu_count()} cores, OPENBLAS_NUM_THREADS="
-          f"{os.environ.get('OPENBLAS_NUM_THREADS', 'unset')}, load average "
+    print(f"machine: {os.cpu_count()} cores, BLAS threads {_THREADS}, load average "
           f"{', '.join(f'{x:.1f}' for x in os.getloadavg())}")
     t0 = time.perf_counter()
     if args.cache and args.cache.exists():
@@ -140,6 +159,13 @@ def main(argv: list[str] | None = None) -> int:
     print(f"  uniform budget eps/sqrt(N-1): ranks {uni.ranks}, {uni.n_params} params "
           f"(adaptive needs {tt.n_params / uni.n_params:.2f}x of that), error {uni.error:.6f}")
     del uni
+
+    for target in (0.05, 0.08):
+        t_round, rounded = timed(lambda target=target: tt.round(target, relative_to="original"))
+        err = relative_error(btf, rounded.full())
+        print(f"  round(eps={target}, relative_to='original'): {t_round:.2f} s, ranks "
+              f"{rounded.ranks}, {rounded.n_params} params, error bound {rounded.error:.4f}, "
+              f"true {err:.4f}")
 
     results: dict[str, bool] = {}
     if not args.skip_tensorly:
