@@ -518,3 +518,13 @@ def _fake_limit(limit: int):
         if "randomized" in what and nbytes > limit:
             raise ttcore.InsufficientMemoryError(f"{what} needs {nbytes} bytes")
     return check
+
+
+def test_rounding_a_float16_tt_keeps_its_storage_error_in_the_bound(rng):
+    a = (smooth_tensor(rng, (6, 7, 5, 6)) * 1e4).astype(np.float32)
+    h = tt_svd(a, 0.01).astype(np.float16)
+    r = h.round(0.05)
+    assert r.dtype == np.float32 and r.storage_error == 0.0
+    assert r.error >= h.error + h.storage_error
+    assert rel_err(a, r.full()) <= r.error
+    assert not r.error_exact

@@ -751,11 +751,13 @@ class TensorTrain(Decomposition):
         After :func:`tt_svd` it is exact (the root of the summed discarded
         energies; the left cores are orthonormal so nothing else contributes).
         After :meth:`round` it is an **upper bound**, ``e1 + e2 ||TT1|| / ||A||``
-        by the triangle inequality (``e1`` the error before rounding, ``e2`` the
-        exact rounding error relative to the rounded TT): the two error tensors
-        are not orthogonal in general, so neither their Pythagorean sum
-        ``sqrt(e1^2 + e2^2)`` nor any other cheap formula is exact; then
-        ``error_exact`` is ``False``.
+        by the triangle inequality (``e1`` the error before rounding, including
+        any ``storage_error`` of the rounded TT, ``e2`` the exact rounding error
+        relative to the rounded TT): the two error tensors are not orthogonal in
+        general, so neither their Pythagorean sum ``sqrt(e1^2 + e2^2)`` nor any
+        other cheap formula is exact; then ``error_exact`` is ``False``. Only a
+        comparison with the dense original (``ttcore.metrics.relative_error``)
+        gives the exact value then.
     rounding_error : float
         Exact ``||TT_before - TT_after|| / ||TT_before||`` of the last
         :meth:`round` (0 for a TT straight from :func:`tt_svd`).
@@ -1221,14 +1223,16 @@ class TensorTrain(Decomposition):
             cores[k - 1] = np.tensordot(cores[k - 1], rr.T, axes=(2, 0))
             report(progress, 0.3 * (n_cores - k) / n_cores, "TT rounding: orthogonalising")
         norm2 = _sq_norm(cores[0])
+        # what this TT (as stored, storage cast included) is known to be away from the original
+        base = None if self.error is None else self.error + self.storage_error
         if relative_to == "original":
-            if self.error is None or self.norm is None:
+            if base is None or self.norm is None:
                 raise ValueError("relative_to='original' needs a TT with known error and norm")
-            if eps < self.error:
+            if eps < base:
                 raise ValueError(
-                    f"eps {eps:g} is below this TT's error {self.error:g} against the original; "
+                    f"eps {eps:g} is below this TT's error {base:g} against the original; "
                     "a rounding cannot reduce the error")
-            allowed = (eps - self.error) * self.norm
+            allowed = (eps - base) * self.norm
             total = allowed * allowed
         elif relative_to == "self":
             total = eps * eps * norm2
@@ -1254,13 +1258,13 @@ class TensorTrain(Decomposition):
         # ranks never increase: a QR can only keep or lower them, truncation too
         out_dtype = self._fcores[0].dtype
         new_cores = [c.astype(out_dtype) for c in cores]
-        if self.error is None:
+        if base is None:
             error = None
         elif self.norm and spent > 0:
-            error = self.error + math.sqrt(spent) / self.norm
+            error = base + math.sqrt(spent) / self.norm
         else:
-            error = self.error
-        exact = self.error_exact and spent == 0.0
+            error = base
+        exact = self.error_exact and spent == 0.0 and self.storage_error == 0.0
         report(progress, 1.0, "TT rounding: done")
         return TensorTrain(new_cores, self._order, error=error, error_exact=exact,
                            norm=self.norm, rank_capped=self.rank_capped or capped,
