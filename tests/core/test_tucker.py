@@ -120,16 +120,18 @@ def test_blocked_gram_and_projection_match_dense(rng, monkeypatch, budget, mode)
     assert np.abs(y - yref).max() <= 1e-5 * np.abs(yref).max()
 
 
-def test_working_set_stays_within_the_plan(btf_like):
-    big = np.repeat(btf_like, 4, axis=0)  # 48 x 11 x 3 x 9 x 10 uint8
-    ranks = (6, 4, 3, 3, 3)
+@pytest.mark.parametrize("ranks", [(6, 4, 3, 3, 3), (40, 20, 3, 15, 15), (90, 5, 3, 17, 4)])
+def test_working_set_stays_within_the_plan(rng, monkeypatch, ranks):
+    monkeypatch.setattr(tk, "BLOCK_VALUES", 4096)  # so the arrays, not the blocks, dominate
+    a = rng.integers(0, 256, size=(96, 22, 3, 18, 20)).astype(np.uint8)
     tracemalloc.start()
     try:
-        t = ttcore.tucker(big, ranks=ranks)
+        t = ttcore.tucker(a, ranks=ranks)
         _, peak = tracemalloc.get_traced_memory()
     finally:
         tracemalloc.stop()
-    assert peak <= plan_memory(big.shape, t.ranks, 3, 4)
+    plan = plan_memory(a.shape, t.ranks, 3, 4)
+    assert 0.5 * plan <= peak <= plan
 
 
 def test_refuses_up_front_when_memory_would_not_fit(btf_like, monkeypatch):
@@ -338,3 +340,14 @@ def test_public_names():
     assert ttcore.tucker is tucker_fn
     assert issubclass(ttcore.Tucker, ttcore.Decomposition)
     assert ttcore.Tucker.method == "tucker"
+
+
+@pytest.mark.parametrize("shape", [(7,), (6, 5), (6, 5, 4)])
+def test_decoding_low_order_tensors(rng, shape):
+    ranks = [1] if len(shape) == 1 else [s - 2 for s in shape]
+    t = ttcore.tucker(rng.random(shape), ranks=ranks)
+    ref = dense(t)
+    idx = np.stack([rng.integers(0, s, 30) for s in shape], axis=1)
+    assert np.allclose(t.evaluate(idx), ref[tuple(idx.T)])
+    assert np.allclose(t.fibers(idx, axis=0), _fibre_ref(ref, idx, 0))
+    assert np.allclose(t.full(), ref)

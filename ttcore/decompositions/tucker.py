@@ -69,11 +69,12 @@ FLOAT64_EPS = 3e-3
 # ---------------------------------------------------------------------------
 
 
-def _blocks(a: int, n: int, b: int, budget: int = BLOCK_VALUES):
+def _blocks(a: int, n: int, b: int, budget: int | None = None):
     """Yield ``(a0, a1, b0, b1)`` covering an ``(a, n, b)`` array with blocks of <= budget values.
 
     Every block holds whole mode-``n`` fibres.
     """
+    budget = budget or BLOCK_VALUES
     if n * b <= budget:
         ka = max(1, budget // (n * b))
         for a0 in range(0, a, ka):
@@ -85,7 +86,8 @@ def _blocks(a: int, n: int, b: int, budget: int = BLOCK_VALUES):
                 yield a0, a0 + 1, b0, min(b, b0 + kb)
 
 
-def _n_blocks(a: int, n: int, b: int, budget: int = BLOCK_VALUES) -> int:
+def _n_blocks(a: int, n: int, b: int, budget: int | None = None) -> int:
+    budget = budget or BLOCK_VALUES
     if n * b <= budget:
         return -(-a // max(1, budget // (n * b)))
     return a * -(-b // max(1, budget // n))
@@ -568,22 +570,38 @@ class Tucker(Decomposition):
         return self._cache[key]
 
     def _contract_rows(self, idx: np.ndarray, keep: int | None) -> np.ndarray:
-        """Contract the core with the factor rows at ``idx`` for every mode but ``keep``."""
+        """Contract the core with the factor rows at ``idx`` for every mode but ``keep``.
+
+        The two largest-rank modes go together: the row-wise Kronecker product of
+        their factor rows (``M x R_a R_b``) times the core reshaped to
+        ``R_a R_b x rest`` is one large GEMM that traverses the whole core without
+        a big intermediate; the remaining modes are batched matrix-vector products
+        on the small result.
+        """
         modes, core, factors = self._prepared(keep)
         m = idx.shape[0]
-        tail = core.size // core.shape[0]
         out_r = core.shape[-1] if keep is not None else 1
         out = np.empty((m, out_r), dtype=core.dtype)
-        step = max(1, 4 * BLOCK_VALUES // max(1, tail))
-        c2 = core.reshape(core.shape[0], -1)
+        lead = modes[:2]
+        width = math.prod(core.shape[:len(lead)])
+        c2 = core.reshape(width, -1)
+        step = max(1, 4 * BLOCK_VALUES // max(width, c2.shape[1]))
         for s in range(0, m, step):
             rows = idx[s:s + step]
-            z = factors[modes[0]][rows[:, modes[0]]] @ c2  # one GEMM over the whole core
-            for n in modes[1:]:
-                z = z.reshape(z.shape[0], self.core.shape[n], -1)
+            c = rows.shape[0]
+            if len(lead) == 2:
+                fa = factors[lead[0]][rows[:, lead[0]]]
+                fb = factors[lead[1]][rows[:, lead[1]]]
+                z = (fa[:, :, None] * fb[:, None, :]).reshape(c, width) @ c2
+            elif len(lead) == 1:
+                z = factors[lead[0]][rows[:, lead[0]]] @ c2
+            else:  # nothing to contract (a 1-mode tensor decoded along its only mode)
+                z = np.broadcast_to(c2, (c, c2.shape[1]))
+            for n in modes[2:]:
+                z = z.reshape(c, self.core.shape[n], -1)
                 f = factors[n][rows[:, n]]
                 z = np.matmul(f[:, None, :], z)[:, 0, :]
-            out[s:s + step] = z.reshape(z.shape[0], out_r)
+            out[s:s + step] = z.reshape(c, out_r)
         return out
 
     def evaluate(self, indices: ArrayLike) -> np.ndarray:
