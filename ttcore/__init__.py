@@ -4,7 +4,7 @@ numpy/scipy only: this package never imports a GUI or plotting library.
 """
 
 from ._validate import InsufficientMemoryError
-from .decompositions import Decomposition, Tucker, tucker
+from .decompositions import Decomposition, TensorTrain, Tucker, tt_svd, tucker
 from .progress import Cancelled, ProgressCallback
 
 __all__ = [
@@ -12,7 +12,9 @@ __all__ = [
     "Decomposition",
     "InsufficientMemoryError",
     "ProgressCallback",
+    "TensorTrain",
     "Tucker",
+    "tt_svd",
     "tucker",
 ]
 
