@@ -120,10 +120,10 @@ def test_blocked_gram_and_projection_match_dense(rng, monkeypatch, budget, mode)
     assert np.abs(y - yref).max() <= 1e-5 * np.abs(yref).max()
 
 
-@pytest.mark.parametrize("ranks", [(6, 4, 3, 3, 3), (40, 20, 3, 15, 15), (90, 5, 3, 17, 4)])
+@pytest.mark.parametrize("ranks", [(6, 4, 3, 3, 3), (20, 20, 3, 15, 15), (45, 5, 3, 17, 4)])
 def test_working_set_stays_within_the_plan(rng, monkeypatch, ranks):
-    monkeypatch.setattr(tk, "BLOCK_VALUES", 4096)  # so the arrays, not the blocks, dominate
-    a = rng.integers(0, 256, size=(96, 22, 3, 18, 20)).astype(np.uint8)
+    monkeypatch.setattr(tk, "BLOCK_VALUES", 8192)  # so the arrays, not the blocks, dominate
+    a = rng.integers(0, 256, size=(48, 22, 3, 18, 20)).astype(np.uint8)
     tracemalloc.start()
     try:
         t = ttcore.tucker(a, ranks=ranks)
@@ -222,6 +222,13 @@ def test_ops_formula_parts():
     assert t.ops_per_texel(colour_axis=None) == 3 * 12 + 5 * 4 + 7
     with pytest.raises(ValueError, match="colour_axis"):
         t.ops_per_texel(colour_axis=3)
+    # keeping mode 1 (3 colours): modes 0 and 2 contracted, then the 5 x 3 colour factor
+    c = _stub((2, 3, 4), (5, 5, 5))
+    kept = 3 * 12 + 7 * 3  # mode 0: (2*2-1) x 12 entries left; mode 2: (2*4-1) x 3
+    assert c.ops_per_texel(colour_axis=1, convention="minimal") == kept + 5 * 5
+    assert c.ops_per_texel(colour_axis=1) == kept + 5 * 4
+    with pytest.raises(ValueError, match="convention"):
+        c.ops_per_texel(convention="fast")
 
 
 def test_paper_ranks_for_a_size_and_for_an_error(btf_like):

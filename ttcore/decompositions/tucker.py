@@ -41,7 +41,7 @@ import logging
 import math
 import warnings
 from collections.abc import Mapping, Sequence
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 import scipy.linalg
@@ -522,33 +522,52 @@ class Tucker(Decomposition):
     def n_params(self) -> int:
         return int(self.core.size + sum(f.size for f in self.factors))
 
-    def ops_per_texel(self, colour_axis: int | None = 2) -> int:
+    def ops_per_texel(self, colour_axis: int | None = 2, *,
+                      convention: Literal["paper", "minimal"] = "paper") -> int:
         """Sums plus products to decode one texel (all colours), counted as the seed paper does.
 
         A random access traverses the whole core: the non-colour modes are
-        contracted in axis order with their factor rows (mode ``k`` costs
-        ``(2 R_k - 1)`` times the number of remaining core entries), keeping the
-        colour mode; the paper's count then adds ``(2 R_c - 1) R_last`` for the
-        colour factor applied to the final ``R_c x R_last`` matrix. This
-        reproduces every N-SVD row of the paper's Table 1 exactly (e.g. ranks
-        96, 96, 3, 30, 30 -> 50,028,537). With ``colour_axis=None`` it is the
-        count for one scalar value (all modes contracted).
+        contracted in axis order with their factor rows, keeping the colour
+        mode; contracting mode ``k`` costs ``(2 R_k - 1)`` times the number of
+        core entries left after it (``R_k`` products and ``R_k - 1`` sums each).
+        That leaves ``R_c`` values.
+
+        ``convention="paper"`` then adds ``(2 R_c - 1) R_last`` (the colour
+        factor applied to the last ``R_c x R_last`` intermediate), which
+        reproduces every N-SVD operation count of the paper's Table 1 exactly
+        (e.g. ranks 96, 96, 3, 30, 30 -> 50,028,537). ``"minimal"`` instead
+        counts the ``C x R_c`` colour factor applied to the ``R_c`` values,
+        ``C (2 R_c - 1)``.
+
+        Parameters
+        ----------
+        colour_axis
+            Mode holding the colours; ``None`` counts one scalar value (every
+            mode contracted).
+        convention
+            ``"paper"`` or ``"minimal"`` (see above).
         """
         ranks = self.ranks
         if colour_axis is not None and not 0 <= colour_axis < len(ranks):
             raise ValueError(f"colour_axis must be None or in 0..{len(ranks) - 1}, "
                              f"got {colour_axis}")
+        if convention not in ("paper", "minimal"):
+            raise ValueError(f"convention must be 'paper' or 'minimal', got {convention!r}")
         remaining = math.prod(ranks)
         ops = 0
-        last = None
+        last = 1
         for k, r in enumerate(ranks):
             if k == colour_axis:
                 continue
             remaining //= r
             ops += (2 * r - 1) * remaining
             last = r
-        if colour_axis is not None and last is not None:
-            ops += (2 * ranks[colour_axis] - 1) * last
+        if colour_axis is not None:
+            rc = ranks[colour_axis]
+            if convention == "paper":
+                ops += (2 * rc - 1) * last
+            else:
+                ops += self.shape[colour_axis] * (2 * rc - 1)
         return int(ops)
 
     # ---- decoding ----
