@@ -65,6 +65,8 @@ def main() -> None:
     ap.add_argument("--size", type=int, default=64)
     ap.add_argument("--ranks", type=int, nargs=5, default=[24, 24, 3, 32, 32])
     ap.add_argument("--iters", type=int, default=3)
+    ap.add_argument("--no-peer", action="store_true",
+                    help="skip tensorly (quick look at the TT comparison only; no targets)")
     args = ap.parse_args()
     ranks = tuple(args.ranks)
 
@@ -81,33 +83,36 @@ def main() -> None:
     ours, t_ours, m_ours = measure(lambda: ttcore.tucker(a8, ranks=ranks, iters=args.iters))
     _, t_ours32, m_ours32 = measure(lambda: ttcore.tucker(a32, ranks=ranks, iters=args.iters))
 
-    import tensorly as tl
-    from tensorly.decomposition import tucker as tl_tucker
-
-    tl.set_backend("numpy")
-    tl_res, t_tl, m_tl = measure(lambda: tl_tucker(tl.tensor(a32), rank=list(ranks),
-                                                   n_iter_max=args.iters, init="svd", tol=0))
-    tl_full = tl.tucker_to_tensor(tl_res)
-    e_tl = relative_error(a32, tl_full)
-    del tl_full
     ours_full = ours.full()
     e_ours = relative_error(a32, ours_full)
     del ours_full
+    if args.no_peer:
+        t_tl = m_tl = e_tl = math.nan
+    else:
+        import tensorly as tl
+        from tensorly.decomposition import tucker as tl_tucker
+
+        tl.set_backend("numpy")
+        tl_res, t_tl, m_tl = measure(lambda: tl_tucker(
+            tl.tensor(a32), rank=list(ranks), n_iter_max=args.iters, init="svd", tol=0))
+        tl_full = tl.tucker_to_tensor(tl_res)
+        e_tl = relative_error(a32, tl_full)
+        del tl_full, tl_res
 
     print(f"{'':24s}{'time (s)':>10s}{'peak (MiB)':>12s}{'peak/input':>12s}{'rel. error':>12s}")
     print(f"{'ttcore.tucker (uint8)':24s}{t_ours:10.2f}{m_ours / 2**20:12.1f}"
-          f"{m_ours / a32.nbytes:12.2f}{e_ours:12.6f}")
+          f"{m_ours / a32.nbytes:12.2f}{e_ours:12.8f}")
     print(f"{'ttcore.tucker (float32)':24s}{t_ours32:10.2f}{m_ours32 / 2**20:12.1f}"
           f"{m_ours32 / a32.nbytes:12.2f}{'':>12s}")
     print(f"{'tensorly tucker':24s}{t_tl:10.2f}{m_tl / 2**20:12.1f}"
-          f"{m_tl / a32.nbytes:12.2f}{e_tl:12.6f}")
+          f"{m_tl / a32.nbytes:12.2f}{e_tl:12.8f}")
     print(f"ttcore errors per iteration: "
           f"{', '.join(f'{e:.6f}' for e in ours.errors_per_iteration)} "
           f"(reported {ours.error:.6f}, dense check {e_ours:.6f})\n")
 
     speed = t_tl / t_ours
     print(f"target: >= 5x faster than tensorly:     {speed:6.1f}x   {verdict(speed >= 5)}")
-    print(f"target: error no worse than tensorly's: {e_ours:.6f} vs {e_tl:.6f}   "
+    print(f"target: error no worse than tensorly's: {e_ours:.8f} vs {e_tl:.8f}   "
           f"{verdict(e_ours <= e_tl * (1 + 1e-6))}")
     print(f"target: peak <= 2x float32 input:       {m_ours / a32.nbytes:6.2f}x   "
           f"{verdict(m_ours <= 2 * a32.nbytes)}\n")

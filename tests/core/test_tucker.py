@@ -358,3 +358,16 @@ def test_decoding_low_order_tensors(rng, shape):
     assert np.allclose(t.evaluate(idx), ref[tuple(idx.T)])
     assert np.allclose(t.fibers(idx, axis=0), _fibre_ref(ref, idx, 0))
     assert np.allclose(t.full(), ref)
+
+
+def test_float32_miss_falls_back_to_float64(rng, monkeypatch, caplog):
+    # float32 cannot resolve a 1e-5 error (||A||^2 - ||G||^2 loses it): the job is redone in
+    # float64 instead of returning a result that breaks the bound
+    monkeypatch.setattr(tk, "FLOAT64_EPS", 0.0)
+    a = low_rank(rng, (8, 9, 3, 7, 6), (3, 3, 2, 3, 3)).astype(np.float32)
+    with caplog.at_level("INFO", logger="ttcore.decompositions.tucker"):
+        t = ttcore.tucker(a, eps=1e-5)
+    assert "redoing in float64" in caplog.text
+    assert t.core.dtype == np.float64
+    assert t.error <= 1e-5
+    assert rel(dense(t), a.astype(np.float64)) <= 1e-5
