@@ -20,14 +20,15 @@ def dense(t: Tucker) -> np.ndarray:
     """Independent reconstruction with einsum in float64."""
     letters = "abcdefgh"[: t.ndim]
     upper = "ABCDEFGH"[: t.ndim]
-    spec = letters + "," + ",".join(u + l for u, l in zip(upper, letters)) + "->" + upper
+    pairs = ",".join(u + lo for u, lo in zip(upper, letters, strict=True))
+    spec = letters + "," + pairs + "->" + upper
     return np.einsum(spec, np.asarray(t.core, np.float64),
                      *[np.asarray(f, np.float64) for f in t.factors], optimize=True)
 
 
 def low_rank(rng, shape, ranks, noise=0.0):
     core = rng.standard_normal(ranks)
-    fs = [np.linalg.qr(rng.standard_normal((n, r)))[0] for n, r in zip(shape, ranks)]
+    fs = [np.linalg.qr(rng.standard_normal((n, r)))[0] for n, r in zip(shape, ranks, strict=True)]
     a = dense(Tucker(core, fs))
     return a + noise * np.linalg.norm(a) / math.sqrt(a.size) * rng.standard_normal(shape)
 
@@ -54,7 +55,7 @@ def test_sthosvd_error_bound_holds_and_is_reported_exactly(rng, eps):
     assert true <= eps
     assert t.error == pytest.approx(true, rel=1e-3, abs=1e-6)
     assert t.errors_per_iteration == [t.error]
-    assert all(r <= n for r, n in zip(t.ranks, a.shape))
+    assert all(r <= n for r, n in zip(t.ranks, a.shape, strict=True))
 
 
 def test_hooi_error_never_increases_and_matches_dense(rng):
@@ -62,7 +63,7 @@ def test_hooi_error_never_increases_and_matches_dense(rng):
     t = ttcore.tucker(a, ranks=(4, 5, 2, 3, 4), iters=4)
     errs = t.errors_per_iteration
     assert len(errs) == 5
-    assert all(b <= a_ for a_, b in zip(errs, errs[1:]))
+    assert all(b <= a_ for a_, b in zip(errs, errs[1:], strict=False))
     assert errs[-1] < errs[0]  # HOOI does improve on the initialisation here
     assert t.error == errs[-1]
     assert t.error == pytest.approx(rel(dense(t), a), rel=1e-6)
@@ -205,7 +206,7 @@ UBO = (256, 256, 3, 81, 81)
 def _stub(ranks, shape=UBO):
     z = np.float32(0)
     return Tucker(np.broadcast_to(z, ranks),
-                  [np.broadcast_to(z, (i, r)) for i, r in zip(shape, ranks)])
+                  [np.broadcast_to(z, (i, r)) for i, r in zip(shape, ranks, strict=True)])
 
 
 @pytest.mark.parametrize(("ranks", "ops", "mb"), TABLE1)
@@ -330,7 +331,7 @@ def test_progress_is_reported_per_block_and_cancellation_is_prompt(btf_like, mon
 
     ttcore.tucker(btf_like, ranks=(4, 4, 3, 3, 3), progress=record)
     assert len(seen) > 100 and seen[-1] == 1.0
-    assert all(b >= a - 1e-12 for a, b in zip(seen, seen[1:]))
+    assert all(b >= a - 1e-12 for a, b in zip(seen, seen[1:], strict=False))
 
     calls = []
 

@@ -220,7 +220,7 @@ def _clip_ranks(ranks: int | Sequence[int], shape: tuple[int, ...]) -> tuple[int
     if any(r < 1 for r in req):
         raise ValueError(f"every rank must be >= 1, got {req}")
     total = math.prod(shape)
-    clipped = tuple(min(r, i, total // i) for r, i in zip(req, shape))
+    clipped = tuple(min(r, i, total // i) for r, i in zip(req, shape, strict=True))
     if clipped != req:
         warnings.warn(
             f"ranks {req} exceed what the {shape} tensor allows; clipped to {clipped}",
@@ -435,13 +435,16 @@ def _tucker(a: np.ndarray, fixed: tuple[int, ...] | None, eps: float | None, ite
             y = t
             others = order[k + 1:]
             for j, m in enumerate(others):
-                y = _ttm(y, m, new_f[m], work,
+                u_m = new_f[m]
+                assert u_m is not None  # every mode in the order has a factor
+                y = _ttm(y, m, u_m, work,
                          scaled(sub, 0.6 * j / len(others), 0.6 * (j + 1) / len(others)),
                          f"HOOI {it + 1}: projecting mode {m} for mode {n}")
             g = _gram(y, n, work, scaled(sub, 0.6, 0.75), f"HOOI {it + 1}: Gram of mode {n}")
             del y
-            new_f[n], _ = _leading(g, ranks[n])
-            t = _ttm(t, n, new_f[n], work, scaled(sub, 0.75, 1.0),
+            u_n, _ = _leading(g, ranks[n])
+            new_f[n] = u_n
+            t = _ttm(t, n, u_n, work, scaled(sub, 0.75, 1.0),
                      f"HOOI {it + 1}: projecting mode {n}")
         err = _rel_error(norm2, t)
         if err > errors[-1]:
@@ -687,7 +690,7 @@ class Tucker(Decomposition):
             shifts = [round(target - v) for v in logs]
             shifts[0] -= sum(shifts)  # keep the product unchanged
             core = np.ldexp(core, shifts[0])
-            factors = [np.ldexp(f, s) for f, s in zip(factors, shifts[1:])]
+            factors = [np.ldexp(f, s) for f, s in zip(factors, shifts[1:], strict=True)]
             biggest = max(float(np.abs(x).max()) for x in [core, *factors])
             if biggest > np.finfo(dt).max:
                 raise ValueError(f"this decomposition cannot be stored as {dt}: a coefficient "
@@ -731,12 +734,12 @@ class Tucker(Decomposition):
         if core.shape != ranks:
             raise ValueError(f"core has shape {core.shape}, metadata says ranks {ranks}")
         factors = []
-        for n, (i, r) in enumerate(zip(shape, ranks)):
+        for n, (i, r) in enumerate(zip(shape, ranks, strict=True)):
             f = np.asarray(arrays[f"factor{n}"])
             if f.shape != (i, r):
                 raise ValueError(f"factor{n} has shape {f.shape}, expected {(i, r)}")
             factors.append(f)
-        for name, x in zip(names, [core, *factors]):
+        for name, x in zip(names, [core, *factors], strict=True):
             if not np.issubdtype(x.dtype, np.floating) or not np.isfinite(x).all():
                 raise ValueError(f"{name} must hold finite floating-point values")
         out = cls(core, factors, meta.get("error"), meta.get("errors_per_iteration"),
@@ -779,7 +782,7 @@ def _paper_shape_ranks(shape: Sequence[int], big: int, colour_axis: int) -> tupl
 
 
 def _n_params(shape: Sequence[int], ranks: Sequence[int]) -> int:
-    return math.prod(ranks) + sum(i * r for i, r in zip(shape, ranks))
+    return math.prod(ranks) + sum(i * r for i, r in zip(shape, ranks, strict=True))
 
 
 def paper_ranks(
@@ -857,6 +860,7 @@ def paper_ranks(
 
     if array is None:
         raise ValueError("target_error needs the tensor: pass array=")
+    assert target_error is not None
     eps = check_eps(target_error, "target_error")
     a = check_array(array)
     if tuple(a.shape) != shape:
@@ -875,7 +879,7 @@ def paper_ranks(
 
     def bounds(big: int) -> tuple[float, float]:
         r = _paper_shape_ranks(shape, big, colour_axis)
-        d = [t[r[n]] for t, n in zip(tails, modes)]
+        d = [t[r[n]] for t, n in zip(tails, modes, strict=True)]
         return max(d), sum(d)
 
     target2 = eps * eps
