@@ -183,11 +183,24 @@ def test_float16_storage_is_balanced_and_storage_error_measured(rng):
     h = t.astype("float16")
     assert h.core.dtype == np.float16 and all(f.dtype == np.float16 for f in h.factors)
     assert all(np.isfinite(x).all() for x in [h.core, *h.factors])
-    measured = rel(dense(h), dense(t))
+    measured = np.linalg.norm(dense(h) - dense(t)) / t.norm  # relative to ||A||
     assert 0 < h.storage_error < 2e-3
     assert h.storage_error == pytest.approx(measured, rel=1e-3)
     assert h.nbytes() == t.nbytes("float16") == 2 * t.n_params
     assert np.abs(h.evaluate([[1, 2, 0, 3, 4]]) - dense(t)[1, 2, 0, 3, 4]) < 2e-3 * 6e4
+    assert h.astype(np.float32).storage_error == h.storage_error  # widening adds nothing
+    with pytest.raises(ValueError, match="floating"):
+        t.astype(np.int16)
+
+
+def test_balancing_keeps_the_product_and_refuses_what_cannot_fit():
+    from ttcore.decompositions.base import balance_powers_of_two
+
+    a, b = np.full((2, 2), 3e6), np.full((2, 2), 1e-3)
+    sa, sb = balance_powers_of_two([a, b], np.float16)
+    assert np.allclose(sa @ sb, a @ b, rtol=0) and max(sa.max(), sb.max()) < 65504
+    with pytest.raises(ValueError, match="float16"):
+        balance_powers_of_two([np.full(3, 1e12), np.full(3, 1e12)], np.float16)
 
 
 # ---- accounting ---------------------------------------------------------------

@@ -15,7 +15,8 @@ Conventions (all decompositions):
 from __future__ import annotations
 
 import abc
-from collections.abc import Mapping
+import math
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -23,7 +24,55 @@ from numpy.typing import ArrayLike, DTypeLike
 
 from .._validate import check_memory
 
-__all__ = ["Decomposition"]
+__all__ = ["Decomposition", "balance_powers_of_two"]
+
+
+def balance_powers_of_two(arrays: Sequence[np.ndarray], dtype: DTypeLike = np.float16,
+                          absorb: int = -1) -> list[np.ndarray]:
+    """Rescale the factors of a multilinear product so they all fit a narrow float type.
+
+    Every array is multiplied by a power of two chosen so that all largest
+    magnitudes land near their geometric mean; the exponents sum to zero (the
+    rounding remainder goes to ``arrays[absorb]``), so the represented tensor
+    is unchanged exactly. Shared by the TT cores and the Tucker core/factors:
+    a decomposition tends to put the whole norm of the data (``~1e7`` for a
+    full BTF) into one array, far beyond float16's 65504, while the
+    orthonormal ones hold values below 1.
+
+    Parameters
+    ----------
+    arrays
+        The arrays whose product (in any multilinear sense) is the tensor.
+    dtype
+        The storage type that must hold them.
+    absorb
+        Index of the array that takes the rounding remainder of the exponents.
+
+    Returns
+    -------
+    list of numpy.ndarray
+        Rescaled arrays, in the input dtype (cast them afterwards).
+
+    Raises
+    ------
+    ValueError
+        If a balanced array still exceeds the largest finite value of ``dtype``.
+    """
+    maxes = [float(np.max(np.abs(a))) if a.size else 0.0 for a in arrays]
+    if not arrays or min(maxes) == 0.0:
+        scaled = list(arrays)
+    else:
+        logs = [math.log2(m) for m in maxes]
+        target = sum(logs) / len(logs)
+        exps = [int(round(target - lg)) for lg in logs]
+        exps[absorb] -= sum(exps)
+        scaled = [np.ldexp(a, e) for a, e in zip(arrays, exps, strict=True)]
+    limit = float(np.finfo(np.dtype(dtype)).max)
+    top = max((float(np.max(np.abs(a))) for a in scaled if a.size), default=0.0)
+    if top > limit:
+        raise ValueError(f"cannot be stored as {np.dtype(dtype)}: a coefficient of magnitude "
+                         f"{top:.3g} remains after balancing (limit {limit:.6g}); store float32")
+    return scaled
 
 
 class Decomposition(abc.ABC):

@@ -50,7 +50,7 @@ from numpy.typing import ArrayLike, DTypeLike
 
 from .._validate import check_array, check_eps, check_indices, check_memory
 from ..progress import ProgressCallback, report, scaled
-from .base import Decomposition
+from .base import Decomposition, balance_powers_of_two
 
 __all__ = ["Tucker", "paper_ranks", "plan_memory", "tucker"]
 
@@ -674,30 +674,33 @@ class Tucker(Decomposition):
     def astype(self, dtype: DTypeLike) -> Tucker:
         """Copy stored as ``dtype``; for float16 the core and factors are rescaled by powers of two.
 
-        The scales make the largest magnitude of the core and of every factor
-        equal (geometric mean of their ranges), so nothing overflows float16
-        (max 65504) and little underflows; the represented tensor is unchanged
-        up to rounding, and ``storage_error`` measures that rounding exactly.
+        The scales (exact, their product is 1) give the core and every factor
+        about the same largest magnitude (see
+        :func:`~ttcore.decompositions.base.balance_powers_of_two`): the core of
+        a full BTF holds ``~1e7``, far beyond float16's 65504, while the
+        orthonormal factors hold values below 1. ``storage_error`` of the copy is
+        ``||T_cast - T|| / ||A||`` (``||T||`` when ``norm`` is unknown), measured
+        exactly with float64 inner products, added to any earlier storage error.
+
+        Raises
+        ------
+        ValueError
+            For a non-float dtype, or when a balanced array still cannot be represented.
         """
         dt = np.dtype(dtype)
         if not np.issubdtype(dt, np.floating):
             raise ValueError(f"dtype must be a floating-point type, got {dt}")
-        core = np.asarray(self.core, dtype=np.float64)
-        factors = [np.asarray(f, dtype=np.float64) for f in self.factors]
+        arrays = [np.asarray(x, dtype=np.float64) for x in [self.core, *self.factors]]
         if dt.itemsize < 4:
-            logs = [math.log2(float(np.abs(x).max()) or 1.0) for x in [core, *factors]]
-            target = sum(logs) / len(logs)
-            shifts = [round(target - v) for v in logs]
-            shifts[0] -= sum(shifts)  # keep the product unchanged
-            core = np.ldexp(core, shifts[0])
-            factors = [np.ldexp(f, s) for f, s in zip(factors, shifts[1:], strict=True)]
-            biggest = max(float(np.abs(x).max()) for x in [core, *factors])
-            if biggest > np.finfo(dt).max:
-                raise ValueError(f"this decomposition cannot be stored as {dt}: a coefficient "
-                                 f"of magnitude {biggest:.3g} remains after balancing")
-        out = Tucker(core.astype(dt), [f.astype(dt) for f in factors], self.error,
+            arrays = balance_powers_of_two(arrays, dt, absorb=0)
+        out = Tucker(arrays[0].astype(dt), [f.astype(dt) for f in arrays[1:]], self.error,
                      self.errors_per_iteration, self.norm)
-        out.storage_error = _relative_distance(self, out)
+        out.storage_error = self.storage_error
+        if dt.itemsize < self.core.dtype.itemsize:
+            self_sq = _inner(self, self)
+            ref2 = self.norm ** 2 if self.norm else self_sq
+            diff2 = self_sq - 2.0 * _inner(self, out) + _inner(out, out)
+            out.storage_error += math.sqrt(max(0.0, diff2) / ref2) if ref2 else 0.0
         return out
 
     def to_arrays(self) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
@@ -755,14 +758,6 @@ def _inner(a: Tucker, b: Tucker) -> float:
         w = np.asarray(a.factors[n], np.float64).T @ np.asarray(b.factors[n], np.float64)
         t = np.moveaxis(np.tensordot(t, w, axes=([n], [1])), -1, n)
     return float(np.dot(np.asarray(a.core, np.float64).ravel(), t.ravel()))
-
-
-def _relative_distance(a: Tucker, b: Tucker) -> float:
-    """``||A - B|| / ||A||`` computed from the cores and factors (float64)."""
-    aa, bb, ab = _inner(a, a), _inner(b, b), _inner(a, b)
-    if aa <= 0.0:
-        return 0.0
-    return math.sqrt(max(0.0, aa + bb - 2.0 * ab) / aa)
 
 
 # ---------------------------------------------------------------------------
