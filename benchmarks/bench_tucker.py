@@ -45,14 +45,20 @@ def measure(fn):
     return out, dt, peak - base
 
 
-def random_access_ms(decomp, idx, repeats=5):
-    """Best-of mean milliseconds per texel to decode ``len(idx)`` texels (all colours)."""
+def random_access_ms(decomp, idx, min_repeats=5, max_repeats=50, budget_s=1.0):
+    """Best-of mean milliseconds per texel to decode ``len(idx)`` texels (all colours).
+
+    Repeats until ``budget_s`` seconds are spent (between ``min_repeats`` and
+    ``max_repeats`` times) and keeps the fastest, to see through the load of a
+    shared machine.
+    """
     decomp.fibers(idx[:2], axis=2)  # build the evaluation cache (upcast) once
-    best = math.inf
-    for _ in range(repeats):
+    best, spent, n = math.inf, 0.0, 0
+    while n < min_repeats or (spent < budget_s and n < max_repeats):
         t0 = time.perf_counter()
         decomp.fibers(idx, axis=2)
-        best = min(best, time.perf_counter() - t0)
+        dt = time.perf_counter() - t0
+        best, spent, n = min(best, dt), spent + dt, n + 1
     return 1e3 * best / len(idx)
 
 
