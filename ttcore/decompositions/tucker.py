@@ -24,9 +24,11 @@ How it is computed (built for the full-size 1.29e9-value uint8 BTF on 2 cores):
   mode, so an iteration reads the input only twice and its last step yields the
   core.
 - The error is measured exactly, in float64: for orthonormal factors
-  ``||A - A~||^2 = ||A||^2 - ||G||^2``. An iteration that would increase it
-  (floating-point noise at convergence) is rejected, so
-  ``errors_per_iteration`` never increases.
+  ``||A - A~||^2 = ||A||^2 - ||G||^2``. HOOI cannot raise it in exact
+  arithmetic; when rounding noise at convergence makes an iteration look
+  worse, the iterations go on but the best factors seen are kept, so
+  ``errors_per_iteration`` (the error of the result after 0, 1, 2, ...
+  iterations) never increases.
 - A mode whose rank equals its size (the colour mode at rank 3) gets the
   identity factor and is never projected.
 - The working set is planned from the shapes before anything is allocated and
@@ -425,9 +427,10 @@ def _tucker(a: np.ndarray, fixed: tuple[int, ...] | None, eps: float | None, ite
     order = [n for n in order if factors[n] is not None]
 
     # ---- HOOI ---- (nothing to iterate when every factor is the identity)
+    current = list(factors)
     for it in range(iters if order else 0):
         base = w_norm + w_init + w_iter * it
-        new_f = list(factors)
+        new_f = list(current)
         t = a
         for k, n in enumerate(order):
             sub = scaled(progress, base + w_iter * k / len(order),
@@ -447,13 +450,15 @@ def _tucker(a: np.ndarray, fixed: tuple[int, ...] | None, eps: float | None, ite
             t = _ttm(t, n, u_n, work, scaled(sub, 0.75, 1.0),
                      f"HOOI {it + 1}: projecting mode {n}")
         err = _rel_error(norm2, t)
-        if err > errors[-1]:
-            log.info("HOOI iteration %d would raise the error (%.9g > %.9g); stopping",
-                     it + 1, err, errors[-1])
-            break
-        factors, core = new_f, t
-        errors.append(err)
-        if tol is not None and errors[-2] - err < tol:
+        current = new_f  # HOOI goes on from the newest factors ...
+        if err <= errors[-1]:  # ... but the result is the best seen (float noise at convergence)
+            factors, core = new_f, t
+        else:
+            log.debug("HOOI iteration %d: error %.9g above the best %.9g (rounding noise); "
+                      "keeping the best", it + 1, err, errors[-1])
+        del t
+        errors.append(min(err, errors[-1]))
+        if tol is not None and errors[-2] - errors[-1] < tol:
             break
 
     full_factors = [np.eye(shape[n], dtype=work) if f is None else f.astype(work)
