@@ -61,10 +61,11 @@ def peer_load(path: Path, size: int) -> np.ndarray:
 
 
 def timed(label: str, f, *args, **kw):  # noqa: ANN001, ANN202
-    t = time.perf_counter()
+    t, cpu = time.perf_counter(), time.process_time()
     out = f(*args, **kw)
-    dt = time.perf_counter() - t
-    print(f"{label:<28s} {dt:8.2f} s")
+    dt, dcpu = time.perf_counter() - t, time.process_time() - cpu
+    print(f"{label:<28s} {dt:8.2f} s wall {dcpu:8.2f} s CPU  (load average "
+          f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} cores)")
     return out, dt
 
 

@@ -308,6 +308,7 @@ class Decoding:
 
 
 def _decode_one(path: str, name: str, out: np.ndarray, dec: Decoding) -> None:
+    """Decode image ``name`` at ``path`` into ``out``, ``(ny, nx, C)`` rows x columns."""
     r, info = dec.region, dec.info
     inp = oiio.ImageInput.open(path)
     if inp is None:
@@ -327,17 +328,27 @@ def _decode_one(path: str, name: str, out: np.ndarray, dec: Decoding) -> None:
     finally:
         inp.close()
     px = np.asarray(px).reshape(r.y1 - r.y0, s.width, dec.channels)
-    block = px[:: r.sy, r.x0: r.x1: r.sx].transpose(1, 0, 2)
+    block = px[:: r.sy, r.x0: r.x1: r.sx]
     if dec.scale != 1.0:
         np.multiply(block, dec.scale, out=out, casting="same_kind")
     else:
         out[...] = block
 
 
+#: Bytes of the per-thread staging buffer (images of one view, decoded before the transpose).
+STAGING_BYTES = 32 << 20
+
+
 def decode_grid(source: Source, grid: dict[tuple[int, int], str], out: np.ndarray,
                 dec: Decoding, progress: ProgressCallback | None,
                 what: str = "decoding") -> None:
     """Decode ``grid[(v, l)]`` into ``out[:, :, :, v, l]`` for every cell, in parallel.
+
+    Writing one image into the ``(X, Y, C, V, L)`` array touches a byte on
+    every page of it (``v`` and ``l`` are the fastest axes), which costs ~7x the
+    decoding itself. So each thread decodes a run of lights of one view into a
+    small contiguous staging buffer (at most :data:`STAGING_BYTES`) and copies
+    the run over in one transposing assignment (contiguous along ``l``).
 
     Raises
     ------
@@ -346,26 +357,35 @@ def decode_grid(source: Source, grid: dict[tuple[int, int], str], out: np.ndarra
     Cancelled
         When ``progress`` asked to stop (remaining work is abandoned).
     """
-    cells = sorted(grid)
-    n = len(cells)
-    n_chunks = min(n, 128)
-    chunks = [cells[i * n // n_chunks:(i + 1) * n // n_chunks] for i in range(n_chunks)]
+    nx, ny, nc, n_views, n_lights = out.shape
+    if len(grid) != n_views * n_lights:
+        raise ValueError(f"decode_grid needs a complete grid, got {len(grid)} cells")
+    n = len(grid)
+    batch = max(1, min(n_lights, STAGING_BYTES // (nx * ny * nc * out.itemsize)))
+    tasks = [(v, l0, min(n_lights, l0 + batch)) for v in range(n_views)
+             for l0 in range(0, n_lights, batch)]
     stop = threading.Event()
+    local = threading.local()
 
-    def work(chunk: list[tuple[int, int]]) -> int:
-        for v, l in chunk:  # noqa: E741
+    def work(task: tuple[int, int, int]) -> int:
+        v, l0, l1 = task
+        buf = getattr(local, "buf", None)
+        if buf is None:
+            buf = local.buf = np.empty((batch, ny, nx, nc), out.dtype)
+        for k, l in enumerate(range(l0, l1)):  # noqa: E741
             if stop.is_set():
                 return 0
             name = grid[(v, l)]
             with source.local(name) as path:
-                _decode_one(path, name, out[:, :, :, v, l], dec)
-        return len(chunk)
+                _decode_one(path, name, buf[k], dec)
+        out[:, :, :, v, l0:l1] = buf[: l1 - l0].transpose(2, 1, 3, 0)
+        return l1 - l0
 
     done = 0
     report(progress, 0.0, f"{what} {n} images")
     pool = ThreadPoolExecutor(max_workers=workers(), thread_name_prefix="ttbtf-decode")
     try:
-        pending: set[Future[int]] = {pool.submit(work, c) for c in chunks}
+        pending: set[Future[int]] = {pool.submit(work, t) for t in tasks}
         while pending:
             finished, pending = wait(pending, return_when=FIRST_COMPLETED)
             for fut in finished:
