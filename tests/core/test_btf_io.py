@@ -376,7 +376,8 @@ def _stack_dirs() -> tuple[Directions, Directions]:
     return Directions([0, 20, 40], [0, 90, 200]), Directions([10, 70], [45, 300])
 
 
-def test_image_stack_exr_linear_with_csv_manifest(tmp_path: Path) -> None:
+@pytest.mark.parametrize("ext", ["exr", "hdr"])
+def test_image_stack_linear_with_csv_manifest(ext: str, tmp_path: Path) -> None:
     tmp_path = tmp_path / "stack"  # beside, not around, the cache folder
     tmp_path.mkdir()
     views, lights = _stack_dirs()
@@ -385,7 +386,7 @@ def test_image_stack_exr_linear_with_csv_manifest(tmp_path: Path) -> None:
     rows = ["# a comment", "File,light_theta,light_phi,view_theta,view_phi,extra"]
     cells = [(v, l) for v in range(3) for l in range(2)][::-1]  # noqa: E741
     for v, l in cells:  # noqa: E741
-        name = f"sub/v{v}l{l}.exr"
+        name = f"sub/v{v}l{l}.{ext}"
         (tmp_path / "sub").mkdir(exist_ok=True)
         _write(tmp_path / name, data[:, :, :, v, l].transpose(1, 0, 2))
         rows.append(f"{name},{lights.theta[l]},{lights.phi[l]},{views.theta[v]},"
@@ -394,9 +395,11 @@ def test_image_stack_exr_linear_with_csv_manifest(tmp_path: Path) -> None:
     btf = load(tmp_path)
     assert btf.encoding == "linear" and btf.data.dtype == np.float32
     assert btf.views == views and btf.lights == lights  # sorted by theta, then phi
-    np.testing.assert_array_equal(btf.data, data)
+    # Radiance HDR (RGBE) keeps 8 bits per channel under the pixel's shared exponent
+    err = np.abs(btf.data - data) / data.max(axis=2, keepdims=True)
+    assert err.max() <= (0 if ext == "exr" else 1 / 128)
     np.testing.assert_array_equal(load(tmp_path / "manifest.csv", crop=(1, 1, 2, 3)).data,
-                                  data[1:3, 1:4])
+                                  btf.data[1:3, 1:4])
 
 
 def test_image_stack_json_tables_and_writer_round_trip(tmp_path: Path) -> None:

@@ -347,8 +347,8 @@ def decode_grid(source: Source, grid: dict[tuple[int, int], str], out: np.ndarra
     Writing one image into the ``(X, Y, C, V, L)`` array touches a byte on
     every page of it (``v`` and ``l`` are the fastest axes), which costs ~7x the
     decoding itself. So each thread decodes a run of lights of one view into a
-    small contiguous staging buffer (at most :data:`STAGING_BYTES`) and copies
-    the run over in one transposing assignment (contiguous along ``l``).
+    small contiguous staging buffer (at most :data:`STAGING_BYTES`, twice per
+    thread) and copies the run over with runs contiguous along ``l``.
 
     Raises
     ------
@@ -369,17 +369,21 @@ def decode_grid(source: Source, grid: dict[tuple[int, int], str], out: np.ndarra
 
     def work(task: tuple[int, int, int]) -> int:
         v, l0, l1 = task
-        buf = getattr(local, "buf", None)
-        if buf is None:
-            buf = local.buf = np.empty((batch, ny, nx, nc), out.dtype)
+        if not hasattr(local, "buf"):
+            local.buf = np.empty((batch, ny, nx, nc), out.dtype)
+            local.pixels_by_light = np.empty((ny * nx * nc, batch), out.dtype)
+        buf, tbuf, m = local.buf, local.pixels_by_light, l1 - l0
         for k, l in enumerate(range(l0, l1)):  # noqa: E741
             if stop.is_set():
                 return 0
             name = grid[(v, l)]
             with source.local(name) as path:
                 _decode_one(path, name, buf[k], dec)
-        out[:, :, :, v, l0:l1] = buf[: l1 - l0].transpose(2, 1, 3, 0)
-        return l1 - l0
+        # two steps beat one 4-D transposing copy by ~2x: a 2-D transpose, then
+        # runs of m contiguous values into the result
+        np.copyto(tbuf[:, :m], buf[:m].reshape(m, -1).T)
+        out[:, :, :, v, l0:l1] = tbuf[:, :m].reshape(ny, nx, nc, m).transpose(1, 0, 2, 3)
+        return m
 
     done = 0
     report(progress, 0.0, f"{what} {n} images")
