@@ -17,13 +17,13 @@ from ttcore.btf import (
     BTF,
     BTFFormatError,
     Directions,
+    _stack,
     bonn81,
     load,
     read_imagestack,
     save_imagestack,
     save_ubo2003,
 )
-from ttcore.btf import _stack, cache
 
 W, H = 8, 6  # image columns (x) and rows (y): unequal so a transposition shows
 RED = (5, 7)  # the (view, light) cell whose image is pure red
@@ -175,10 +175,12 @@ def test_crop_and_step_equal_the_slice_of_the_full_load(ubo_dir: Path,
         load(ubo_dir, crop=(6, 0, 4, 4), cache=False)
 
 
-@pytest.mark.parametrize("problem", ["garbage", "truncated-jpeg", "wrong-size"])
+@pytest.mark.parametrize("problem", ["garbage", "truncated-jpeg", "wrong-size", "first"])
 def test_unreadable_images_are_reported_and_leave_no_cache(
         problem: str, ubo_zip: Path, tmp_path: Path, cache_home: Path) -> None:
-    victim = _member(ubo_zip, 0, 1)
+    victim = _member(ubo_zip, *((0, 0) if problem == "first" else (0, 1)))
+    if problem == "first":  # the image whose header sets the size for all
+        problem = "garbage"
     if problem == "garbage":
         name, blob = victim[:-4] + ".jpg", b"\xff\xd8 this is not JPEG data" * 20
     else:
@@ -194,6 +196,23 @@ def test_unreadable_images_are_reported_and_leave_no_cache(
     with pytest.raises(BTFFormatError, match="cannot be used") as err:
         load(z)
     assert len(err.value.corrupt) == 1 and name in err.value.corrupt[0]
+    assert _cached_files(cache_home) == []
+
+
+def test_damaged_zip_member_is_reported(ubo_zip: Path, tmp_path: Path,
+                                        cache_home: Path) -> None:
+    z = tmp_path / "damaged.zip"
+    shutil.copy(ubo_zip, z)
+    victim = _member(ubo_zip, 40, 2)
+    with zipfile.ZipFile(z) as zf:
+        info = zf.getinfo(victim)
+    blob = bytearray(z.read_bytes())
+    start = info.header_offset + 30 + len(info.filename.encode()) + len(info.extra)
+    blob[start + 10: start + 30] = bytes(20)  # inside the deflated data
+    z.write_bytes(bytes(blob))
+    with pytest.raises(BTFFormatError, match="cannot be extracted") as err:
+        load(z)
+    assert victim in err.value.corrupt[0]
     assert _cached_files(cache_home) == []
 
 

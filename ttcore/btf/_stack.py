@@ -22,6 +22,7 @@ import shutil
 import tempfile
 import threading
 import zipfile
+import zlib
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ThreadPoolExecutor, wait
 from dataclasses import dataclass
@@ -149,7 +150,7 @@ class Source:
         try:
             with self._zip.open(info) as src:
                 data = src.read(MAX_MEMBER_BYTES + 1)
-        except (zipfile.BadZipFile, OSError, EOFError, ValueError) as exc:
+        except (zipfile.BadZipFile, zlib.error, OSError, EOFError, ValueError) as exc:
             raise _ImageError(name, f"cannot be extracted ({exc})") from None
         try:
             with open(tmp, "wb") as f:
@@ -279,16 +280,19 @@ class ImageInfo:
 
 def probe(source: Source, name: str) -> ImageInfo:
     """Read only the header of image ``name``."""
-    with source.local(name) as path:
-        inp = oiio.ImageInput.open(path)
-        if inp is None:
-            raise BTFFormatError(source.path, f"{name!r} is not a readable image "
-                                              f"({_oiio_error(path)})")
-        try:
-            s = inp.spec()
-            return ImageInfo(s.width, s.height, s.nchannels, str(s.format))
-        finally:
-            inp.close()
+    try:
+        with source.local(name) as path:
+            inp = oiio.ImageInput.open(path)
+            if inp is None:
+                raise _ImageError(name, f"is not a readable image ({_oiio_error(path)})")
+            try:
+                s = inp.spec()
+                return ImageInfo(s.width, s.height, s.nchannels, str(s.format))
+            finally:
+                inp.close()
+    except _ImageError as exc:
+        raise BTFFormatError(source.path, "an image cannot be used", corrupt=[str(exc)],
+                             hint="replace or re-download the file") from None
 
 
 def _oiio_error(path: str) -> str:
