@@ -7,6 +7,7 @@ noisy gradient that changes with view and light), then times in one run:
   (parallel OpenImageIO decoding into the memory-mapped cache file);
 * ``cached open``: the same call again (maps the cached ``.npy``);
 * ``folder open``: the unpacked folder with an empty cache;
+* ``crop``: a centred 64 x 64 crop without the cache (allocates only the crop);
 * ``peer``: a plain serial reader in the same run (``zipfile`` + Pillow decoding
   every member into a preallocated array, no cache), as the reference ratio.
 
@@ -35,12 +36,13 @@ def make_material(size: int) -> np.ndarray:
     rng = np.random.default_rng(0)
     x = np.linspace(0, 1, size, dtype=np.float32)
     pattern = (np.sin(40 * x)[:, None] * np.cos(23 * x)[None, :] * 40).astype(np.float32)
+    noise = rng.normal(0, 6, (size, size, 81)).astype(np.float32)
     data = np.empty((size, size, 3, 81, 81), np.uint8)
     for v in range(81):
         shade = np.linspace(0.4, 1.0, 81, dtype=np.float32)[None, None, :] * (1 - v / 200)
         for c, base in enumerate((90.0, 120.0, 150.0)):
             img = base + 60 * x[:, None, None] * shade + pattern[:, :, None] * (c + 1) / 3
-            img += rng.normal(0, 6, (size, size, 81)).astype(np.float32)
+            img += np.roll(noise, 7 * v + 31 * c, axis=0)  # fresh-looking noise per image
             data[:, :, c, v, :] = np.clip(img, 0, 255).astype(np.uint8)
     return data
 
@@ -92,6 +94,9 @@ def main() -> None:
     print(f"zip size: {src.stat().st_size / 2**20:.0f} MiB")
 
     clear_cache()
+    crop, _ = timed("centred 64 x 64 crop (zip)", load, src, crop=64, cache=False)
+    print(f"{'':<28s} result {crop.data.nbytes / 2**20:.0f} MiB, shape {crop.shape}")
+    del crop
     first, t_first = timed("first open (zip)", load, src)
     ref = np.array(first.data[:, :, :, :9])  # a sample to compare peers with
     del first

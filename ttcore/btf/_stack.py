@@ -505,18 +505,39 @@ def write_images(btf: BTF, items: Sequence[tuple[str, int, int]], target: Path, 
     target.parent.mkdir(parents=True, exist_ok=True)
     n = len(items)
 
-    def encode(k: int) -> str:
-        name, v, l = items[k]  # noqa: E741
-        img = np.asarray(btf.data[:, :, :, v, l]).transpose(1, 0, 2)
-        eight_bit = name.lower().endswith((".jpg", ".jpeg", ".png"))
-        if eight_bit and img.dtype != np.uint8:
-            img = np.clip(np.rint(img), 0, 255).astype(np.uint8)
-        elif not eight_bit:
-            img = img.astype(np.float32, copy=False)
-        out_path = os.path.join(root, *name.split("/"))
-        os.makedirs(os.path.dirname(out_path), exist_ok=True)
-        write_image(out_path, np.ascontiguousarray(img), quality)
-        return out_path
+    # Reading one image out of the (X, Y, C, V, L) array touches a byte on every
+    # page of it; so each task gathers a run of lights of one view at once (runs
+    # contiguous along l), transposes that block in two steps and then encodes.
+    img_bytes = btf.shape[0] * btf.shape[1] * btf.shape[2] * btf.data.itemsize
+    batch = max(1, STAGING_BYTES // img_bytes)
+    groups: list[list[int]] = []
+    for k, (_, v, l) in enumerate(items):  # noqa: E741
+        g = groups[-1] if groups else None
+        if g and items[g[-1]][1] == v and items[g[-1]][2] == l - 1 and len(g) < batch:
+            g.append(k)
+        else:
+            groups.append([k])
+
+    def encode(group: list[int]) -> list[str]:
+        v, l0 = items[group[0]][1], items[group[0]][2]
+        m = len(group)
+        X, Y, C = btf.shape[:3]
+        block = np.reshape(btf.data[:, :, :, v, l0:l0 + m], (X * Y * C, m))
+        by_light = np.ascontiguousarray(np.ascontiguousarray(block).T).reshape(m, X, Y, C)
+        paths = []
+        for j, k in enumerate(group):
+            name = items[k][0]
+            img = by_light[j].transpose(1, 0, 2)
+            eight_bit = name.lower().endswith((".jpg", ".jpeg", ".png"))
+            if eight_bit and img.dtype != np.uint8:
+                img = np.clip(np.rint(img), 0, 255).astype(np.uint8)
+            elif not eight_bit:
+                img = img.astype(np.float32, copy=False)
+            out_path = os.path.join(root, *name.split("/"))
+            os.makedirs(os.path.dirname(out_path), exist_ok=True)
+            write_image(out_path, np.ascontiguousarray(img), quality)
+            paths.append(out_path)
+        return paths
 
     report(progress, 0.0, f"writing {target.name}")
     work = tempfile.mkdtemp(prefix=f".{target.name}.", dir=target.parent)
@@ -525,15 +546,17 @@ def write_images(btf: BTF, items: Sequence[tuple[str, int, int]], target: Path, 
     tmp_zip = os.path.join(work, "archive.zip")
     pool = ThreadPoolExecutor(max_workers=workers(), thread_name_prefix="ttbtf-encode")
     try:
-        written = pool.map(encode, range(n))
+        written = pool.map(encode, groups)
         zf = zipfile.ZipFile(tmp_zip, "w", zipfile.ZIP_STORED) if as_zip else None
+        done = 0
         try:
-            for k, file in enumerate(written):
-                if zf is not None:
-                    zf.write(file, f"{zip_top}/{items[k][0]}")
-                    os.unlink(file)
-                if k % 64 == 63:
-                    report(progress, (k + 1) / n, f"writing {target.name}")
+            for group, files in zip(groups, written, strict=True):
+                for k, file in zip(group, files, strict=True):
+                    if zf is not None:
+                        zf.write(file, f"{zip_top}/{items[k][0]}")
+                        os.unlink(file)
+                done += len(group)
+                report(progress, done / n, f"writing {target.name}")
             for name, blob in (extra or {}).items():
                 if zf is not None:
                     zf.writestr(f"{zip_top}/{name}", blob)
