@@ -2,5 +2,6 @@
 
 from .dataset import AXES, BTF, Encoding
 from .directions import Directions, bonn81
+from .synthetic import default, materials, synthetic
 
-__all__ = ["AXES", "BTF", "Directions", "Encoding", "bonn81"]
+__all__ = ["AXES", "BTF", "Directions", "Encoding", "bonn81", "default", "materials", "synthetic"]
