@@ -30,22 +30,22 @@ from typing import Any
 import numpy as np
 
 from .._validate import check_memory
+from . import _cache
 
 __all__ = ["CACHE_ENV", "ArrayBuilder", "cache_dir", "clear_cache", "fingerprint", "lookup",
            "make_key"]
 
 log = logging.getLogger(__name__)
 
-#: Environment variable naming the cache folder.
+#: Environment variable naming the project's cache folder (see :mod:`ttcore.btf._cache`).
 CACHE_ENV = "TTBTF_CACHE_DIR"
 _FORMAT = "ttbtf-btf-cache"
 _VERSION = 1
 
 
 def cache_dir() -> Path:
-    """The folder holding converted BTFs (not created here)."""
-    root = os.environ.get(CACHE_ENV) or os.path.join("~", ".cache", "ttbtf")
-    return Path(root).expanduser() / "btf"
+    """The folder holding converted BTFs (not created here): ``btf`` in the project's cache."""
+    return _cache.cache_dir() / "btf"
 
 
 def fingerprint(path: str | os.PathLike[str]) -> dict[str, Any]:
@@ -97,7 +97,9 @@ def lookup(key: str) -> tuple[np.ndarray, dict[str, Any]] | None:
         if not (isinstance(meta, dict) and meta.get("format") == _FORMAT
                 and meta.get("version") == _VERSION and meta.get("key") == key):
             raise ValueError("sidecar is not a ttbtf cache entry for this key")
-        arr = np.load(npy, mmap_mode="r", allow_pickle=False)
+        arr = _cache.load_npy(npy)
+        if arr is None:
+            return None  # load_npy said why
         if list(arr.shape) != meta["shape"] or str(arr.dtype) != meta["dtype"]:
             raise ValueError(f"array {arr.shape} {arr.dtype} does not match its sidecar")
     except (OSError, ValueError, KeyError, TypeError, EOFError) as exc:
