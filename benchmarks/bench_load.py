@@ -66,7 +66,7 @@ def timed(label: str, f, *args, **kw):  # noqa: ANN001, ANN202
     t, cpu = time.perf_counter(), time.process_time()
     out = f(*args, **kw)
     dt, dcpu = time.perf_counter() - t, time.process_time() - cpu
-    print(f"{label:<28s} {dt:8.2f} s wall {dcpu:8.2f} s CPU  (load average "
+    print(f"{label:<28s} {dt:8.3f} s wall {dcpu:8.3f} s CPU  (load average "
           f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} cores)")
     return out, dt
 
