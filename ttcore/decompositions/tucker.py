@@ -166,12 +166,12 @@ def _ttm(t: np.ndarray, mode: int, u: np.ndarray, work: np.dtype,
     for k, (a0, a1, b0, b1) in enumerate(_blocks(a, n, b)):
         x = t3[a0:a1, :, b0:b1]
         ka, kb = a1 - a0, b1 - b0
-        if kb >= 256 or ka == 1:  # a few wide GEMMs: (r x n) @ (n x kb)
-            xb = bufs.get(0, (ka, n, kb))
-            np.copyto(xb, x, casting="unsafe")
-            yb = bufs.get(1, (ka, r, kb))
-            np.matmul(ut, xb, out=yb)
-            o3[a0:a1, :, b0:b1] = yb
+        if kb >= 256 or ka == 1:  # wide GEMMs (r x n) @ (n x kb), written straight into out
+            # (2-D products: numpy's stacked matmul is several times slower than BLAS here)
+            xb = bufs.get(0, (n, kb))
+            for i in range(ka):
+                np.copyto(xb, x[i], casting="unsafe")
+                np.matmul(ut, xb, out=o3[a0 + i, :, b0:b1])
         else:  # one tall GEMM: (ka kb x n) @ (n x r)
             xb = bufs.get(0, (ka, kb, n))
             np.copyto(xb, x.transpose(0, 2, 1), casting="unsafe")
