@@ -379,9 +379,11 @@ def test_float32_miss_falls_back_to_float64(rng, monkeypatch, caplog):
     # float64 instead of returning a result that breaks the bound
     monkeypatch.setattr(tk, "FLOAT64_EPS", 0.0)
     a = low_rank(rng, (8, 9, 3, 7, 6), (3, 3, 2, 3, 3)).astype(np.float32)
+    seen = []
     with caplog.at_level("INFO", logger="ttcore.decompositions.tucker"):
-        t = ttcore.tucker(a, eps=1e-5)
+        t = ttcore.tucker(a, eps=1e-5, progress=lambda f, m: seen.append(f))
     assert "redoing in float64" in caplog.text
+    assert all(b >= a_ - 1e-12 for a_, b in zip(seen, seen[1:], strict=False))  # no jump back
     assert t.core.dtype == np.float64
     assert t.error <= 1e-5
     assert rel(dense(t), a.astype(np.float64)) <= 1e-5

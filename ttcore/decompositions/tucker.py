@@ -370,11 +370,19 @@ def tucker(
     else:  # ranks unknown until each Gram is seen: every projection is checked before it runs
         check_memory(_fixed_overhead(shape), f"Tucker of the {shape} tensor")
 
-    result = _tucker(a, fixed, eps, iters, progress, tol, work)
+    reached = [0.0]
+
+    def tracked(fraction: float, message: str) -> object:
+        reached[0] = max(reached[0], fraction)
+        return progress(fraction, message) if progress is not None else None
+
+    result = _tucker(a, fixed, eps, iters, tracked, tol, work)
     if eps is not None and result.error is not None and result.error > eps and work != np.float64:
         log.info("float32 Gram missed eps=%g (error %.6g); redoing in float64", eps,
                  result.error)
-        result = _tucker(a, None, eps, iters, progress, tol, np.dtype(np.float64))
+        report(progress, reached[0], "float32 missed the tolerance: redoing in float64")
+        result = _tucker(a, None, eps, iters, scaled(progress, reached[0], 1.0), tol,
+                         np.dtype(np.float64))
     report(progress, 1.0, "Tucker done")
     return result
 
