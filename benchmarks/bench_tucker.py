@@ -11,9 +11,8 @@ HOSVD initialisation and 3 HOOI iterations for both:
   paper's operation count; with ``ttcore.tt_svd`` available, the TT-vs-Tucker
   random-access ratio at matched PSNR (the paper reports TT up to 25x faster).
 
-Run: ``PYTHONPATH=. python benchmarks/bench_tucker.py [--size 64]``.
-The data come from ``benchmarks/_synthetic_tucker.py`` until ``ttcore.btf.synthetic``
-is on main.
+Run: ``PYTHONPATH=. python benchmarks/bench_tucker.py [--size 64] [--material NAME]``.
+The data come from ``ttcore.btf.synthetic`` (cached on disk after the first run).
 """
 
 from __future__ import annotations
@@ -69,6 +68,8 @@ def verdict(ok: bool) -> str:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--size", type=int, default=64)
+    ap.add_argument("--material", default=None,
+                    help="a ttcore.btf.materials() name (default: the default material)")
     ap.add_argument("--ranks", type=int, nargs=5, default=[24, 24, 3, 32, 32])
     ap.add_argument("--iters", type=int, default=3)
     ap.add_argument("--no-peer", action="store_true",
@@ -76,12 +77,14 @@ def main() -> None:
     args = ap.parse_args()
     ranks = tuple(args.ranks)
 
-    from benchmarks._synthetic_tucker import synthetic_btf
+    from ttcore.btf.synthetic import DEFAULT_MATERIAL, synthetic
 
     t0 = time.perf_counter()
-    a8 = synthetic_btf(args.size)
+    btf = synthetic(args.material or DEFAULT_MATERIAL, size=args.size)
+    a8 = np.ascontiguousarray(btf.data)
     a32 = a8.astype(np.float32)
-    print(f"data: synthetic BTF {a8.shape} uint8 ({time.perf_counter() - t0:.1f} s to make); "
+    print(f"data: synthetic BTF {btf.name!r} {a8.shape} uint8 "
+          f"({time.perf_counter() - t0:.1f} s to make or load); "
           f"float32 input {a32.nbytes / 2**20:.1f} MiB; load average "
           f"{os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
     print(f"ranks {ranks}, HOSVD init + {args.iters} HOOI iterations for both\n")
