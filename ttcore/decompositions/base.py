@@ -24,7 +24,18 @@ from numpy.typing import ArrayLike, DTypeLike
 
 from .._validate import check_memory
 
-__all__ = ["Decomposition", "balance_powers_of_two"]
+__all__ = ["Decomposition", "balance_powers_of_two", "distance_from_inner_products"]
+
+
+def distance_from_inner_products(aa: float, ab: float, bb: float,
+                                 norm: float | None = None) -> float:
+    """``||A - B|| / ref`` from float64 inner products, without decoding either tensor.
+
+    ``ref`` is ``norm`` (the norm of the original data) when given, else ``||A||``.
+    Used for ``storage_error``: ``A`` is the decomposition, ``B`` its cast copy.
+    """
+    ref2 = norm * norm if norm else aa
+    return math.sqrt(max(0.0, aa - 2.0 * ab + bb) / ref2) if ref2 > 0 else 0.0
 
 
 def balance_powers_of_two(arrays: Sequence[np.ndarray], dtype: DTypeLike = np.float16,

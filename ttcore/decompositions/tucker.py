@@ -52,7 +52,7 @@ from numpy.typing import ArrayLike, DTypeLike
 
 from .._validate import check_array, check_eps, check_indices, check_memory
 from ..progress import ProgressCallback, report, scaled
-from .base import Decomposition, balance_powers_of_two
+from .base import Decomposition, balance_powers_of_two, distance_from_inner_products
 
 __all__ = ["Tucker", "paper_ranks", "plan_memory", "tucker"]
 
@@ -710,10 +710,8 @@ class Tucker(Decomposition):
                      self.errors_per_iteration, self.norm)
         out.storage_error = self.storage_error
         if dt.itemsize < self.core.dtype.itemsize:
-            self_sq = _inner(self, self)
-            ref2 = self.norm ** 2 if self.norm else self_sq
-            diff2 = self_sq - 2.0 * _inner(self, out) + _inner(out, out)
-            out.storage_error += math.sqrt(max(0.0, diff2) / ref2) if ref2 else 0.0
+            out.storage_error += distance_from_inner_products(
+                _inner(self, self), _inner(self, out), _inner(out, out), self.norm)
         return out
 
     def to_arrays(self) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
