@@ -1,0 +1,1 @@
+"""Measurement harnesses: stability matrix (and, later, Table-1 runs and sweeps)."""
