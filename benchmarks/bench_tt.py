@@ -198,6 +198,7 @@ def main(argv: list[str] | None = None) -> int:
     idx[:, [0, 1, 3, 4]] = xyvl
     cold = fresh(tt)
     t_cold, _ = timed(lambda: cold.fibers(idx, axis=2))
+    t_build, _ = timed(lambda: cold.warm_up(axis=2, queries=m))
     t_warm, ours = timed(lambda: cold.fibers(idx, axis=2), repeat=20)
     all5 = np.repeat(idx, 3, axis=0)
     all5[:, 2] = np.tile(np.arange(3), m)
@@ -208,8 +209,8 @@ def main(argv: list[str] | None = None) -> int:
     agree_eval = float(np.max(np.abs(vals.reshape(m, 3) - ours)))
     print(f"\nrandom access, {m} texels x 3 colours (ops/texel {tt.ops_per_texel()} as the paper "
           f"counts):")
-    print(f"  ttcore fibers: first call {1e3 * t_cold:.2f} ms (builds the (x,y)/(v,l) caches), "
-          f"then {1e3 * t_warm:.2f} ms = {1e6 * t_warm / m:.2f} us/texel")
+    print(f"  ttcore fibers: first call {1e3 * t_cold:.2f} ms (no caches yet); warm_up() "
+          f"{1e3 * t_build:.1f} ms; then {1e3 * t_warm:.2f} ms = {1e6 * t_warm / m:.2f} us/texel")
     print(f"  ttcore evaluate on the {3 * m} multi-indices: {1e3 * t_eval:.2f} ms "
           f"(max diff to fibers {agree_eval:.2e})")
     print(f"  teneva.get_many on the {3 * m} multi-indices: {1e3 * t_ten:.2f} ms "
@@ -220,9 +221,11 @@ def main(argv: list[str] | None = None) -> int:
     tt16 = tt.astype(np.float16)
     cold16 = fresh(tt16)
     t16_cold, _ = timed(lambda: cold16.fibers(idx, axis=2))
+    cold16.warm_up(axis=2, queries=m)
     t16, _ = timed(lambda: cold16.fibers(idx, axis=2), repeat=20)
     print(f"  float16 storage ({tt16.nbytes() / 2**20:.2f} MiB, storage error "
-          f"{tt16.storage_error:.2e}): first call {1e3 * t16_cold:.2f} ms, then {1e3 * t16:.2f} ms")
+          f"{tt16.storage_error:.2e}): first call {1e3 * t16_cold:.2f} ms (upcasts the cores "
+          f"once), warm {1e3 * t16:.2f} ms")
 
     # ---- slices ----------------------------------------------------------------
     vls = [(int(rng.integers(0, 81)), int(rng.integers(0, 81))) for _ in range(20)]

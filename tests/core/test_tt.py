@@ -262,6 +262,26 @@ def test_btf_like_queries_use_caches(rng):
     np.testing.assert_allclose(tt.slice({0: 1, 1: 5, 2: 0}), full[1, 5, 0], atol=1e-4)
 
 
+def test_caches_are_bought_after_repeated_queries_and_by_warm_up(rng):
+    shape = (16, 16, 3, 9, 9)
+    a = smooth_tensor(rng, shape).astype(np.float32)
+    tt = tt_svd(a, 0.0)  # full ranks: the (x, y, c) prefix cache is costly to build
+    idx = np.stack([rng.integers(0, s, 50) for s in shape], axis=1)
+    def caches(t: TensorTrain) -> set:
+        return {("L", k) for k in t._left_cache} | {("R", k) for k in t._right_cache}
+
+    first = tt.fibers(idx, 2)
+    built_after_one = caches(tt)
+    for _ in range(50):
+        again = tt.fibers(idx, 2)
+    np.testing.assert_allclose(again, first, rtol=1e-5, atol=1e-5)
+    assert caches(tt) > built_after_one  # bought once the regret paid for it
+    fresh = TensorTrain(tt.cores, tt.order)
+    fresh.warm_up(axis=2, queries=50)
+    assert caches(fresh) <= caches(tt) and caches(fresh) - built_after_one
+    np.testing.assert_allclose(fresh.fibers(idx, 2), first, rtol=1e-5, atol=1e-5)
+
+
 def test_single_index_row_and_empty_query(rng):
     tt = random_tt(rng, (3, 4, 5), (2, 3))
     full = tt.full()

@@ -826,6 +826,7 @@ class TensorTrain(Decomposition):
         self._work: tuple[np.ndarray, ...] | None = None
         self._left_cache: dict[int, np.ndarray] = {}
         self._right_cache: dict[int, np.ndarray] = {}
+        self._regret: dict[int, float] = {}  # rent-or-buy bookkeeping of the caches
 
     # ---- description ----------------------------------------------------
 
@@ -915,7 +916,8 @@ class TensorTrain(Decomposition):
     #: Cost of one extra GEMM call in multiply-adds (Python and BLAS call overhead).
     _CALL_COST = 25_000
 
-    def _plan(self, fibre: int | None, mrows: int) -> tuple[int, int, bool]:
+    def _plan(self, fibre: int | None, mrows: int, force: bool = False
+              ) -> tuple[int, int, bool]:
         """Cheapest ``(a, b, expand)`` for ``mrows`` queries.
 
         Cores ``0..a-1`` are answered by a cached prefix product, cores
@@ -923,20 +925,32 @@ class TensorTrain(Decomposition):
         per distinct index. A fibre is either carried through the middle cores
         (``expand=False``) or expanded into one query per fibre entry so it can
         come from a cache too (``expand=True``). Caches are built once and kept.
+
+        Missing caches are bought rent-or-buy: while the best plan needs caches
+        not built yet, calls use the best plan over the existing caches and add
+        what they lose to a regret; once the regret reaches the build cost the
+        caches are built (at most twice the optimal total cost, a one-off query
+        never pays for a large cache). :meth:`warm_up` builds them at once.
         """
         dims = [c.shape[1] for c in self._cores]
         ranks = [c.shape[0] for c in self._cores] + [1]
         n_cores = len(dims)
         limit = self.cache_limit
         left_ok = [True, True]
+        left_build = [0.0, 0.0]  # multiply-adds to build the prefix cache of length a
         size = dims[0]
         for a in range(2, n_cores + 1):
+            step = 0.0 if a in self._left_cache else size * ranks[a - 1] * dims[a - 1] * ranks[a]
+            left_build.append(left_build[a - 1] + step)
             size *= dims[a - 1]
             left_ok.append(size * ranks[a] <= limit)
         right_ok = [False] * (n_cores + 1)
         right_ok[n_cores] = right_ok[n_cores - 1] = True
+        right_build = [0.0] * (n_cores + 1)
         size = dims[n_cores - 1]
         for b in range(n_cores - 2, -1, -1):
+            step = 0.0 if b in self._right_cache else size * ranks[b + 1] * dims[b] * ranks[b]
+            right_build[b] = right_build[b + 1] + step
             size *= dims[b]
             right_ok[b] = size * ranks[b] <= limit
 
@@ -952,7 +966,8 @@ class TensorTrain(Decomposition):
                     total += min(rows * rep, dims[k]) * self._CALL_COST
             return total + rows * rep * ranks[b]  # the final dot with the suffix
 
-        best: tuple[float, int, int, bool] = (math.inf, 1, n_cores, False)
+        warm: tuple[float, float, int, int, bool] = (math.inf, 0.0, 1, n_cores, False)
+        have: tuple[float, int, int, bool] = (math.inf, 1, n_cores, False)
         options = [(False, fibre)] if fibre is None else [(False, fibre), (True, None)]
         for expand, fib in options:
             rows = mrows * (dims[fibre] if expand and fibre is not None else 1)
@@ -963,9 +978,34 @@ class TensorTrain(Decomposition):
                     if not right_ok[b] or (fib is not None and b <= fib):
                         continue
                     c = cost(a, b, rows, fib)
-                    if c < best[0]:
-                        best = (c, a, b, expand)
-        return best[1], best[2], best[3]
+                    build = left_build[a] + right_build[b]
+                    if c < warm[0]:
+                        warm = (c, build, a, b, expand)
+                    if build == 0.0 and c < have[0]:
+                        have = (c, a, b, expand)
+        if force or warm[1] == 0.0:
+            return warm[2], warm[3], warm[4]
+        key = -1 if fibre is None else fibre
+        regret = self._regret.get(key, 0.0) + have[0] - warm[0]
+        if regret >= warm[1]:
+            self._regret[key] = 0.0
+            return warm[2], warm[3], warm[4]
+        self._regret[key] = regret
+        return have[1], have[2], have[3]
+
+    def warm_up(self, axis: int | None = 2, queries: int = 1000) -> None:
+        """Build the caches random access of ``queries`` points (fibres along ``axis``) wants.
+
+        Optional: queries build them by themselves after a few calls. Call it
+        once before interactive use (a renderer, a texel probe) so the first
+        queries are fast too. ``axis=None`` prepares :meth:`evaluate`.
+        """
+        fibre = None if axis is None else self._pos[self._check_axis(axis)]
+        a, b, _ = self._plan(fibre, queries, force=True)
+        if a > 1:
+            self._left(a)
+        if b < len(self._cores):
+            self._right(b)
 
     def _eval_tt(self, t: np.ndarray, fibre: int | None = None) -> np.ndarray:
         """Values (or fibres along TT position ``fibre``) at TT-ordered indices ``t``."""
