@@ -722,6 +722,16 @@ def _grouped_apply(v: np.ndarray, core: np.ndarray, ix: np.ndarray) -> np.ndarra
 class TensorTrain(Decomposition):
     """A tensor in tensor-train format, with the mode order it was compressed in.
 
+    The object is immutable (the cores are read-only). Decoding works on float32
+    (or float64) copies of float16 cores made once. Random access
+    (:meth:`evaluate`, :meth:`fibers`) keeps products of leading and trailing
+    cores (at most :attr:`cache_limit` elements each; for a BTF in order
+    x, y, c, v, l the (x, y, c) and (v, l) halves) and answers a batch by
+    gathering rows of them plus one GEMM per distinct index of any core in
+    between; the plan is chosen by a cost model and the caches are bought
+    rent-or-buy (:meth:`warm_up` builds them at once). :meth:`slice` contracts
+    the cores in the cheapest order (matrix-chain dynamic programming).
+
     Parameters
     ----------
     cores
@@ -742,7 +752,10 @@ class TensorTrain(Decomposition):
     eps
         The tolerance that was requested.
     methods
-        Factorisation used per TT-SVD step (``"gram32"``, ``"gram64"``, ``"svd64"``).
+        Factorisation used per TT-SVD step: ``"gram32"``/``"gram64"`` (Gram +
+        full eigh), ``"gram32r"``/``"gram64r"`` (Gram + randomized subspace
+        iteration), ``"rand32"``/``"rand64"`` (randomized range finder),
+        ``"svd64"`` (exact SVD).
 
     Attributes
     ----------
