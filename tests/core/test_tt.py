@@ -548,3 +548,18 @@ def test_rounding_a_float16_tt_keeps_its_storage_error_in_the_bound(rng):
     assert r.error >= h.error + h.storage_error
     assert rel_err(a, r.full()) <= r.error
     assert not r.error_exact
+
+
+def test_full_size_pipeline_in_miniature(rng, monkeypatch):
+    """uint8 input, a mode order, blocked reading and the randomized path, all at once."""
+    monkeypatch.setattr(ttmod, "_BLOCK_ELEMS", 1 << 12)
+    monkeypatch.setattr(ttmod, "_GRAM_MAX", 30)
+    a = (smooth_tensor(rng, (12, 10, 3, 9, 8)) * 30 + 120).clip(0, 255).astype(np.uint8)
+    order = (1, 0, 2, 4, 3)
+    ref = tt_svd(a.astype(np.float64), 0.03, order=order, dtype=np.float64)
+    tt = tt_svd(a, 0.03, order=order)
+    assert any(m.startswith("rand") for m in tt.methods)
+    true = rel_err(a, tt.full())
+    assert true <= 0.03 + 1e-6
+    assert tt.error == pytest.approx(true, rel=2e-3)
+    assert tt.n_params <= 1.3 * ref.n_params
