@@ -2,5 +2,6 @@
 
 from .base import Decomposition
 from .tt import TensorTrain, tt_svd
+from .tucker import Tucker, tucker
 
-__all__ = ["Decomposition", "TensorTrain", "tt_svd"]
+__all__ = ["Decomposition", "TensorTrain", "Tucker", "tt_svd", "tucker"]
