@@ -6,8 +6,8 @@ Run from the repository root::
     PYTHONPATH=. python benchmarks/bench_tt.py --size 32 --skip-tensorly   # quick look
     PYTHONPATH=. python benchmarks/bench_tt.py --threads 2                 # BLAS threads
 
-Compares, on a realistic synthetic BTF (benchmarks/_synthetic.py until
-``ttcore.btf.synthetic`` lands on main):
+Compares, on a realistic synthetic BTF (``ttcore.btf.synthetic``, corduroy by
+default):
 
 - ``ttcore.tt_svd`` (from the uint8 array) against
   ``tensorly.decomposition.tensor_train`` (given the float32 array and the
@@ -30,7 +30,6 @@ import sys
 import threading
 import time
 from collections.abc import Callable
-from pathlib import Path
 from typing import Any
 
 
@@ -53,9 +52,7 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 import numpy as np  # noqa: E402
 import psutil  # noqa: E402
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _synthetic import synthetic_btf  # noqa: E402  (throwaway generator, see its docstring)
-
+import ttcore.btf  # noqa: E402
 from ttcore import TensorTrain, tt_svd  # noqa: E402
 from ttcore.metrics import psnr_from_relative_error, relative_error  # noqa: E402
 
@@ -121,10 +118,10 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--size", type=int, default=64, help="texels along x and y")
     ap.add_argument("--eps", type=float, default=0.03)
-    ap.add_argument("--seed", type=int, default=7)
+    ap.add_argument("--material", default="corduroy", choices=ttcore.btf.materials())
+    ap.add_argument("--seed", type=int, default=7, help="material and query seed")
     ap.add_argument("--queries", type=int, default=1000, help="random texels")
     ap.add_argument("--skip-tensorly", action="store_true")
-    ap.add_argument("--cache", type=Path, help="load/save the synthetic BTF here (.npy)")
     ap.add_argument("--threads", default=_THREADS,
                     help="BLAS threads for all contenders (default 1, see above)")
     args = ap.parse_args(argv)
@@ -132,15 +129,11 @@ def main(argv: list[str] | None = None) -> int:
     print(f"machine: {os.cpu_count()} cores, BLAS threads {_THREADS}, load average "
           f"{', '.join(f'{x:.1f}' for x in os.getloadavg())}")
     t0 = time.perf_counter()
-    if args.cache and args.cache.exists():
-        btf = np.load(args.cache)
-    else:
-        btf = synthetic_btf(args.size, seed=args.seed)
-        if args.cache:
-            np.save(args.cache, btf)
+    btf = np.asarray(ttcore.btf.synthetic(args.material, args.size, seed=args.seed).data)
     f32_bytes = btf.size * 4
-    print(f"synthetic BTF {btf.shape} uint8 ({time.perf_counter() - t0:.1f} s to make), "
-          f"mean {btf.mean():.1f}, std {btf.std():.1f}; float32 size {f32_bytes / 2**20:.0f} MiB")
+    print(f"synthetic BTF {args.material!r} {btf.shape} uint8 ({time.perf_counter() - t0:.1f} s "
+          f"to make or load), mean {btf.mean():.1f}, std {btf.std():.1f}; float32 size "
+          f"{f32_bytes / 2**20:.0f} MiB")
 
     # ---- TT-SVD ----------------------------------------------------------------
     with PeakRSS() as mem:
