@@ -129,7 +129,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"machine: {os.cpu_count()} cores, BLAS threads {_THREADS}, load average "
           f"{', '.join(f'{x:.1f}' for x in os.getloadavg())}")
     t0 = time.perf_counter()
-    btf = np.asarray(ttcore.btf.synthetic(args.material, args.size, seed=args.seed).data)
+    # an in-memory copy: a cached material is a memory map whose pages would count as RSS
+    btf = np.array(ttcore.btf.synthetic(args.material, args.size, seed=args.seed).data)
     f32_bytes = btf.size * 4
     print(f"synthetic BTF {args.material!r} {btf.shape} uint8 ({time.perf_counter() - t0:.1f} s "
           f"to make or load), mean {btf.mean():.1f}, std {btf.std():.1f}; float32 size "

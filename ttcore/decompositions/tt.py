@@ -49,7 +49,7 @@ from numpy.typing import ArrayLike, DTypeLike
 
 from .._validate import check_array, check_eps, check_indices, check_memory, check_order
 from ..progress import ProgressCallback, report
-from .base import Decomposition
+from .base import Decomposition, balance_powers_of_two
 
 __all__ = ["TensorTrain", "tt_svd"]
 
@@ -72,7 +72,6 @@ _PARTIAL_EIGH_MIN = 1024
 _PARTIAL_K_MIN = 64
 #: Short sides above this use the randomized range finder instead of a Gram matrix.
 _GRAM_MAX = 8192
-_FLOAT16_MAX = float(np.finfo(np.float16).max)
 
 
 # --------------------------------------------------------------------------
@@ -1347,20 +1346,10 @@ class TensorTrain(Decomposition):
             raise ValueError(f"storage dtype must be float16, float32 or float64, got {dt}")
         src = self._fcores
         if dt == np.float16:
-            maxes = [float(np.max(np.abs(c))) for c in src]
-            if min(maxes) == 0.0:
-                scaled = list(src)
-            else:
-                logs = np.log2(maxes)
-                target = float(np.mean(logs))
-                exps = [int(round(target - lg)) for lg in logs]
-                exps[-1] -= sum(exps)  # product of scales is exactly 1
-                scaled = [np.ldexp(c, e) for c, e in zip(src, exps, strict=True)]
-            top = max(float(np.max(np.abs(c))) for c in scaled)
-            if top > _FLOAT16_MAX:
-                raise ValueError(
-                    f"cores cannot be stored as float16: balanced magnitude {top:.3g} exceeds "
-                    f"{_FLOAT16_MAX}; store float32")
+            try:
+                scaled = balance_powers_of_two(src, np.float16)
+            except ValueError as exc:
+                raise ValueError(f"TT cores {exc}") from None
             new = [c.astype(np.float16) for c in scaled]
         else:
             new = [c.astype(dt) for c in src]
