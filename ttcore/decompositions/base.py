@@ -24,7 +24,18 @@ from numpy.typing import ArrayLike, DTypeLike
 
 from .._validate import check_memory
 
-__all__ = ["Decomposition", "balance_powers_of_two"]
+__all__ = ["Decomposition", "balance_powers_of_two", "relative_difference"]
+
+
+def relative_difference(self_sq: float, cross: float, other_sq: float, ref: float) -> float:
+    """``||X - Y|| / ref`` from the inner products ``<X,X>``, ``<X,Y>``, ``<Y,Y>``.
+
+    How a storage cast's error is measured without the dense tensor: with the
+    inner products in float64 the cancellation leaves ~1e-15 relative precision
+    on ``||X - Y||^2``, ample for float16's ~1e-7. Returns 0 when ``ref`` is 0.
+    """
+    diff2 = self_sq - 2.0 * cross + other_sq
+    return math.sqrt(max(0.0, diff2)) / ref if ref else 0.0
 
 
 def balance_powers_of_two(arrays: Sequence[np.ndarray], dtype: DTypeLike = np.float16,

@@ -49,7 +49,7 @@ from numpy.typing import ArrayLike, DTypeLike
 
 from .._validate import check_array, check_eps, check_indices, check_memory, check_order
 from ..progress import ProgressCallback, report
-from .base import Decomposition, balance_powers_of_two
+from .base import Decomposition, balance_powers_of_two, relative_difference
 
 __all__ = ["TensorTrain", "tt_svd"]
 
@@ -1358,10 +1358,10 @@ class TensorTrain(Decomposition):
                           storage_error=self.storage_error, rounding_error=self.rounding_error,
                           eps=self.eps, methods=self.methods)
         if dt.itemsize < self.dtype.itemsize:
-            diff2 = self.dot(self) - 2.0 * self.dot(out) + out.dot(out)
-            ref = self.norm if self.norm else self.frobenius_norm()
-            added = math.sqrt(max(0.0, diff2)) / ref if ref else 0.0
-            out.storage_error = self.storage_error + added
+            self_sq = self.dot(self)
+            ref = self.norm if self.norm else math.sqrt(max(0.0, self_sq))
+            out.storage_error = self.storage_error + relative_difference(
+                self_sq, self.dot(out), out.dot(out), ref)
         return out
 
     def to_arrays(self) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
