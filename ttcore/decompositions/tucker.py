@@ -52,7 +52,7 @@ from numpy.typing import ArrayLike, DTypeLike
 
 from .._validate import check_array, check_eps, check_indices, check_memory
 from ..progress import ProgressCallback, report, scaled
-from .base import Decomposition, balance_powers_of_two, distance_from_inner_products
+from .base import Decomposition, balance_powers_of_two, relative_difference
 
 __all__ = ["Tucker", "paper_ranks", "plan_memory", "tucker"]
 
@@ -710,8 +710,9 @@ class Tucker(Decomposition):
                      self.errors_per_iteration, self.norm)
         out.storage_error = self.storage_error
         if dt.itemsize < self.core.dtype.itemsize:
-            out.storage_error += distance_from_inner_products(
-                _inner(self, self), _inner(self, out), _inner(out, out), self.norm)
+            aa = _inner(self, self)
+            out.storage_error += relative_difference(
+                aa, _inner(self, out), _inner(out, out), self.norm or math.sqrt(aa))
         return out
 
     def to_arrays(self) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
