@@ -43,9 +43,9 @@ def main() -> None:
                              gridspec_kw={"wspace": 0.04, "hspace": 0.12})
     for r, name in enumerate(names):
         btf = synthetic(name, size=args.size)
-        for c, (title, v, l) in enumerate(columns):
+        for c, (title, v, li) in enumerate(columns):
             ax = axes[r, c]
-            ax.imshow(btf.image(v, l), interpolation="nearest")
+            ax.imshow(btf.image(v, li), interpolation="nearest")
             if r == 0:
                 ax.set_title(title, fontsize=8)
         tiled = np.tile(btf.image(mirror_v, 0), (2, 2, 1))

@@ -11,10 +11,10 @@ import pytest
 import scipy.sparse.linalg
 
 from ttcore import Cancelled
-from ttcore.btf import BTF, bonn81, default, materials, synthetic
-from ttcore.btf import _cache
+from ttcore.btf import BTF, _cache, bonn81, default, materials, synthetic
 
-synth = importlib.import_module("ttcore.btf.synthetic")  # the module (the package exports the function)
+# the module itself (the package exports the function of the same name)
+synth = importlib.import_module("ttcore.btf.synthetic")
 
 N = 32  # texels per side for the realism tests: every material has >= 1 texel of relief here
 DIRS = bonn81()
@@ -257,7 +257,7 @@ def test_cancellation_leaves_no_cache(cache_dir):
 def test_progress_is_monotonic_and_finishes(cache_dir):
     seen = []
     synthetic("knitted_wool", size=8, progress=lambda f, m: seen.append(f))
-    assert seen[-1] == 1.0 and all(b >= a for a, b in zip(seen, seen[1:]))
+    assert seen[-1] == 1.0 and all(b >= a for a, b in zip(seen[:-1], seen[1:], strict=True))
 
 
 def test_cache_helpers(tmp_path, monkeypatch):

@@ -49,7 +49,7 @@ log = logging.getLogger(__name__)
 GENERATOR_VERSION = 1
 
 #: The material the app and the CLI open when given nothing.
-DEFAULT_MATERIAL = "glossy_leather"
+DEFAULT_MATERIAL = "corduroy"
 
 _F32 = np.float32
 _BASE_SPECTRUM = 256  # noise fields are band-limited to 128 cycles per tile at every size
@@ -671,8 +671,10 @@ def synthetic(name: str, size: int = 256, seed: int = 0,
 def default(size: int = 64, progress: ProgressCallback | None = None) -> BTF:
     """The built-in material opened when the user gives no input.
 
-    64 x 64 texels by default: 80 M values (80 MB as uint8), which generates in
-    seconds, is cached after the first call, and compresses with TT-SVD in
-    seconds on two cores (the full 256 x 256 is 16x larger).
+    Corduroy (the first material of the seed paper's Table 1) at 64 x 64 texels:
+    80 M values (80 MB as uint8, 1/16 of the paper's 256 x 256) that generate in
+    seconds, are cached after the first call, and are the lowest-rank of the
+    built-in materials (TT ranks about 50, 180, 100, 16 at eps 0.05), so the first
+    TT compression in the app takes seconds rather than minutes.
     """
     return synthetic(DEFAULT_MATERIAL, size=size, progress=progress)
