@@ -87,6 +87,50 @@ def test_each_factorisation_path_keeps_the_bound(rng, eps, method):
     assert tt.error == pytest.approx(true, rel=2e-3, abs=1e-6)  # + float32 core rounding
 
 
+@pytest.mark.parametrize("eps", [0.02, 0.2])
+@pytest.mark.parametrize("path,knobs", [
+    ("gram32r", {"_PARTIAL_EIGH_MIN": 16, "_PARTIAL_K_MIN": 2}),
+    ("rand", {"_GRAM_MAX": 12}),
+])
+def test_fast_paths_agree_with_dense_reference(rng, monkeypatch, eps, path, knobs):
+    a = smooth_tensor(rng, (9, 10, 11, 8)).astype(np.float32)
+    ref = tt_svd(a, eps)
+    for knob, value in knobs.items():
+        monkeypatch.setattr(ttmod, knob, value)
+    fast = tt_svd(a, eps)
+    assert any(m.startswith(path) for m in fast.methods)
+    true = rel_err(a, fast.full())
+    assert true <= eps + 1e-6
+    assert fast.error == pytest.approx(true, rel=2e-3)
+    # randomized bases are never better than the optimal one, and not much worse here
+    assert sum(fast.ranks) >= sum(ref.ranks) - 1
+    assert fast.n_params <= 1.3 * ref.n_params
+
+
+def test_randomized_path_with_rank_cap_reports_exact_error(rng, monkeypatch):
+    monkeypatch.setattr(ttmod, "_GRAM_MAX", 12)
+    a = rng.standard_normal((14, 15, 13)).astype(np.float32)
+    tt = tt_svd(a, 0.01, max_rank=5)
+    assert "rand32" in tt.methods or "rand64" in tt.methods
+    assert tt.rank_capped and max(tt.ranks) <= 5
+    assert tt.error == pytest.approx(rel_err(a, tt.full()), rel=1e-4)
+
+
+def test_partial_eigensolver_falls_back_to_full(rng, monkeypatch):
+    monkeypatch.setattr(ttmod, "_PARTIAL_EIGH_MIN", 16)
+    monkeypatch.setattr(ttmod, "_PARTIAL_K_MIN", 8)
+    q = np.linalg.qr(rng.standard_normal((300, 300)))[0]
+    gram = ((q * 0.9 ** np.arange(300)) @ q.T).astype(np.float32)  # decaying spectrum
+    norm2 = float(np.trace(gram.astype(np.float64)))
+    # a budget only reached near full rank: the subspace would need > half the size
+    lam, vec, partial = ttmod._eigh_desc(gram.copy(), norm2, 1e-6 * norm2, None)
+    assert not partial and vec.shape == (300, 300)
+    lam2, vec2, partial2 = ttmod._eigh_desc(gram.copy(), norm2, 0.01 * norm2, None)
+    assert partial2 and vec2.shape[1] < 150
+    np.testing.assert_allclose(lam2[:10], lam[:10], rtol=1e-3)
+    assert np.all(lam2 <= lam[:lam2.size] * (1 + 1e-4))  # Ritz values never overshoot
+
+
 def test_float32_gram_falls_back_when_budget_is_below_precision(rng):
     a = smooth_tensor(rng, (6, 7, 8)).astype(np.float32)
     loose = tt_svd(a, 0.2)
@@ -216,6 +260,26 @@ def test_btf_like_queries_use_caches(rng):
     assert tt._left_cache or tt._right_cache
     np.testing.assert_allclose(tt.slice({3: 4, 4: 2}), full[:, :, :, 4, 2], atol=1e-4)
     np.testing.assert_allclose(tt.slice({0: 1, 1: 5, 2: 0}), full[1, 5, 0], atol=1e-4)
+
+
+def test_caches_are_bought_after_repeated_queries_and_by_warm_up(rng):
+    shape = (16, 16, 3, 9, 9)
+    a = smooth_tensor(rng, shape).astype(np.float32)
+    tt = tt_svd(a, 0.0)  # full ranks: the (x, y, c) prefix cache is costly to build
+    idx = np.stack([rng.integers(0, s, 50) for s in shape], axis=1)
+    def caches(t: TensorTrain) -> set:
+        return {("L", k) for k in t._left_cache} | {("R", k) for k in t._right_cache}
+
+    first = tt.fibers(idx, 2)
+    built_after_one = caches(tt)
+    for _ in range(50):
+        again = tt.fibers(idx, 2)
+    np.testing.assert_allclose(again, first, rtol=1e-5, atol=1e-5)
+    assert caches(tt) > built_after_one  # bought once the regret paid for it
+    fresh = TensorTrain(tt.cores, tt.order)
+    fresh.warm_up(axis=2, queries=50)
+    assert caches(fresh) <= caches(tt) and caches(fresh) - built_after_one
+    np.testing.assert_allclose(fresh.fibers(idx, 2), first, rtol=1e-5, atol=1e-5)
 
 
 def test_single_index_row_and_empty_query(rng):
@@ -436,3 +500,66 @@ def test_rounding_can_be_cancelled(rng):
     tt = tt_svd(smooth_tensor(rng, (5, 6, 7)).astype(np.float32), 0.0)
     with pytest.raises(Cancelled):
         tt.round(0.1, progress=lambda f, m: False)
+
+
+# ---- memory ------------------------------------------------------------------------
+
+def test_uint8_input_is_never_copied_to_float32_in_full(rng, monkeypatch):
+    monkeypatch.setattr(ttmod, "_BLOCK_ELEMS", 1 << 13)
+    a = (smooth_tensor(rng, (5, 80, 6, 10, 10)) * 40 + 100).clip(0, 255).astype(np.uint8)
+    f32 = a.size * 4
+    tracemalloc.start()
+    tt = tt_svd(a, 0.05, order=(1, 0, 2, 3, 4))
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    # blocks are converted one at a time; the first projection C1 (R1 x 3000) is small
+    c1 = tt.ranks[0] * (a.size // 80) * 4
+    assert c1 < 0.25 * f32
+    assert peak < 0.5 * f32  # any full float32 copy of the input alone would exceed f32
+
+
+def test_refused_up_front_when_the_first_step_cannot_fit(monkeypatch):
+    monkeypatch.setenv("TTBTF_MAX_BYTES", str(10**6))
+    a = np.zeros((64, 64, 64), dtype=np.uint8)
+    with pytest.raises(ttcore.InsufficientMemoryError, match="TT-SVD of a"):
+        tt_svd(a, 0.1)
+
+
+def test_randomized_path_refuses_growth_that_cannot_fit(rng, monkeypatch):
+    monkeypatch.setattr(ttmod, "_GRAM_MAX", 12)
+    a = rng.standard_normal((40, 40, 40)).astype(np.float32)
+    monkeypatch.setattr(ttmod, "check_memory", _fake_limit(2_000_000))
+    with pytest.raises(ttcore.InsufficientMemoryError, match="randomized range finder"):
+        tt_svd(a, 0.01)
+
+
+def _fake_limit(limit: int):
+    def check(nbytes: int, what: str, fraction: float = 0.9) -> None:
+        if "randomized" in what and nbytes > limit:
+            raise ttcore.InsufficientMemoryError(f"{what} needs {nbytes} bytes")
+    return check
+
+
+def test_rounding_a_float16_tt_keeps_its_storage_error_in_the_bound(rng):
+    a = (smooth_tensor(rng, (6, 7, 5, 6)) * 1e4).astype(np.float32)
+    h = tt_svd(a, 0.01).astype(np.float16)
+    r = h.round(0.05)
+    assert r.dtype == np.float32 and r.storage_error == 0.0
+    assert r.error >= h.error + h.storage_error
+    assert rel_err(a, r.full()) <= r.error
+    assert not r.error_exact
+
+
+def test_full_size_pipeline_in_miniature(rng, monkeypatch):
+    """uint8 input, a mode order, blocked reading and the randomized path, all at once."""
+    monkeypatch.setattr(ttmod, "_BLOCK_ELEMS", 1 << 12)
+    monkeypatch.setattr(ttmod, "_GRAM_MAX", 30)
+    a = (smooth_tensor(rng, (12, 10, 3, 9, 8)) * 30 + 120).clip(0, 255).astype(np.uint8)
+    order = (1, 0, 2, 4, 3)
+    ref = tt_svd(a.astype(np.float64), 0.03, order=order, dtype=np.float64)
+    tt = tt_svd(a, 0.03, order=order)
+    assert any(m.startswith("rand") for m in tt.methods)
+    true = rel_err(a, tt.full())
+    assert true <= 0.03 + 1e-6
+    assert tt.error == pytest.approx(true, rel=2e-3)
+    assert tt.n_params <= 1.3 * ref.n_params

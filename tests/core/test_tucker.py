@@ -20,14 +20,15 @@ def dense(t: Tucker) -> np.ndarray:
     """Independent reconstruction with einsum in float64."""
     letters = "abcdefgh"[: t.ndim]
     upper = "ABCDEFGH"[: t.ndim]
-    spec = letters + "," + ",".join(u + l for u, l in zip(upper, letters)) + "->" + upper
+    pairs = ",".join(u + lo for u, lo in zip(upper, letters, strict=True))
+    spec = letters + "," + pairs + "->" + upper
     return np.einsum(spec, np.asarray(t.core, np.float64),
                      *[np.asarray(f, np.float64) for f in t.factors], optimize=True)
 
 
 def low_rank(rng, shape, ranks, noise=0.0):
     core = rng.standard_normal(ranks)
-    fs = [np.linalg.qr(rng.standard_normal((n, r)))[0] for n, r in zip(shape, ranks)]
+    fs = [np.linalg.qr(rng.standard_normal((n, r)))[0] for n, r in zip(shape, ranks, strict=True)]
     a = dense(Tucker(core, fs))
     return a + noise * np.linalg.norm(a) / math.sqrt(a.size) * rng.standard_normal(shape)
 
@@ -54,7 +55,7 @@ def test_sthosvd_error_bound_holds_and_is_reported_exactly(rng, eps):
     assert true <= eps
     assert t.error == pytest.approx(true, rel=1e-3, abs=1e-6)
     assert t.errors_per_iteration == [t.error]
-    assert all(r <= n for r, n in zip(t.ranks, a.shape))
+    assert all(r <= n for r, n in zip(t.ranks, a.shape, strict=True))
 
 
 def test_hooi_error_never_increases_and_matches_dense(rng):
@@ -62,7 +63,7 @@ def test_hooi_error_never_increases_and_matches_dense(rng):
     t = ttcore.tucker(a, ranks=(4, 5, 2, 3, 4), iters=4)
     errs = t.errors_per_iteration
     assert len(errs) == 5
-    assert all(b <= a_ for a_, b in zip(errs, errs[1:]))
+    assert all(b <= a_ for a_, b in zip(errs, errs[1:], strict=False))
     assert errs[-1] < errs[0]  # HOOI does improve on the initialisation here
     assert t.error == errs[-1]
     assert t.error == pytest.approx(rel(dense(t), a), rel=1e-6)
@@ -120,16 +121,18 @@ def test_blocked_gram_and_projection_match_dense(rng, monkeypatch, budget, mode)
     assert np.abs(y - yref).max() <= 1e-5 * np.abs(yref).max()
 
 
-def test_working_set_stays_within_the_plan(btf_like):
-    big = np.repeat(btf_like, 4, axis=0)  # 48 x 11 x 3 x 9 x 10 uint8
-    ranks = (6, 4, 3, 3, 3)
+@pytest.mark.parametrize("ranks", [(6, 4, 3, 3, 3), (20, 20, 3, 15, 15), (45, 5, 3, 17, 4)])
+def test_working_set_stays_within_the_plan(rng, monkeypatch, ranks):
+    monkeypatch.setattr(tk, "BLOCK_VALUES", 8192)  # so the arrays, not the blocks, dominate
+    a = rng.integers(0, 256, size=(48, 22, 3, 18, 20)).astype(np.uint8)
     tracemalloc.start()
     try:
-        t = ttcore.tucker(big, ranks=ranks)
+        t = ttcore.tucker(a, ranks=ranks)
         _, peak = tracemalloc.get_traced_memory()
     finally:
         tracemalloc.stop()
-    assert peak <= plan_memory(big.shape, t.ranks, 3, 4)
+    plan = plan_memory(a.shape, t.ranks, 3, 4)
+    assert 0.5 * plan <= peak <= plan
 
 
 def test_refuses_up_front_when_memory_would_not_fit(btf_like, monkeypatch):
@@ -180,11 +183,24 @@ def test_float16_storage_is_balanced_and_storage_error_measured(rng):
     h = t.astype("float16")
     assert h.core.dtype == np.float16 and all(f.dtype == np.float16 for f in h.factors)
     assert all(np.isfinite(x).all() for x in [h.core, *h.factors])
-    measured = rel(dense(h), dense(t))
+    measured = np.linalg.norm(dense(h) - dense(t)) / t.norm  # relative to ||A||
     assert 0 < h.storage_error < 2e-3
     assert h.storage_error == pytest.approx(measured, rel=1e-3)
     assert h.nbytes() == t.nbytes("float16") == 2 * t.n_params
     assert np.abs(h.evaluate([[1, 2, 0, 3, 4]]) - dense(t)[1, 2, 0, 3, 4]) < 2e-3 * 6e4
+    assert h.astype(np.float32).storage_error == h.storage_error  # widening adds nothing
+    with pytest.raises(ValueError, match="floating"):
+        t.astype(np.int16)
+
+
+def test_balancing_keeps_the_product_and_refuses_what_cannot_fit():
+    from ttcore.decompositions.base import balance_powers_of_two
+
+    a, b = np.full((2, 2), 3e6), np.full((2, 2), 1e-3)
+    sa, sb = balance_powers_of_two([a, b], np.float16)
+    assert np.allclose(sa @ sb, a @ b, rtol=0) and max(sa.max(), sb.max()) < 65504
+    with pytest.raises(ValueError, match="float16"):
+        balance_powers_of_two([np.full(3, 1e12), np.full(3, 1e12)], np.float16)
 
 
 # ---- accounting ---------------------------------------------------------------
@@ -203,7 +219,7 @@ UBO = (256, 256, 3, 81, 81)
 def _stub(ranks, shape=UBO):
     z = np.float32(0)
     return Tucker(np.broadcast_to(z, ranks),
-                  [np.broadcast_to(z, (i, r)) for i, r in zip(shape, ranks)])
+                  [np.broadcast_to(z, (i, r)) for i, r in zip(shape, ranks, strict=True)])
 
 
 @pytest.mark.parametrize(("ranks", "ops", "mb"), TABLE1)
@@ -220,6 +236,13 @@ def test_ops_formula_parts():
     assert t.ops_per_texel(colour_axis=None) == 3 * 12 + 5 * 4 + 7
     with pytest.raises(ValueError, match="colour_axis"):
         t.ops_per_texel(colour_axis=3)
+    # keeping mode 1 (3 colours): modes 0 and 2 contracted, then the 5 x 3 colour factor
+    c = _stub((2, 3, 4), (5, 5, 5))
+    kept = 3 * 12 + 7 * 3  # mode 0: (2*2-1) x 12 entries left; mode 2: (2*4-1) x 3
+    assert c.ops_per_texel(colour_axis=1, convention="minimal") == kept + 5 * 5
+    assert c.ops_per_texel(colour_axis=1) == kept + 5 * 4
+    with pytest.raises(ValueError, match="convention"):
+        c.ops_per_texel(convention="fast")
 
 
 def test_paper_ranks_for_a_size_and_for_an_error(btf_like):
@@ -321,7 +344,7 @@ def test_progress_is_reported_per_block_and_cancellation_is_prompt(btf_like, mon
 
     ttcore.tucker(btf_like, ranks=(4, 4, 3, 3, 3), progress=record)
     assert len(seen) > 100 and seen[-1] == 1.0
-    assert all(b >= a - 1e-12 for a, b in zip(seen, seen[1:]))
+    assert all(b >= a - 1e-12 for a, b in zip(seen, seen[1:], strict=False))
 
     calls = []
 
@@ -338,3 +361,29 @@ def test_public_names():
     assert ttcore.tucker is tucker_fn
     assert issubclass(ttcore.Tucker, ttcore.Decomposition)
     assert ttcore.Tucker.method == "tucker"
+
+
+@pytest.mark.parametrize("shape", [(7,), (6, 5), (6, 5, 4)])
+def test_decoding_low_order_tensors(rng, shape):
+    ranks = [1] if len(shape) == 1 else [s - 2 for s in shape]
+    t = ttcore.tucker(rng.random(shape), ranks=ranks)
+    ref = dense(t)
+    idx = np.stack([rng.integers(0, s, 30) for s in shape], axis=1)
+    assert np.allclose(t.evaluate(idx), ref[tuple(idx.T)])
+    assert np.allclose(t.fibers(idx, axis=0), _fibre_ref(ref, idx, 0))
+    assert np.allclose(t.full(), ref)
+
+
+def test_float32_miss_falls_back_to_float64(rng, monkeypatch, caplog):
+    # float32 cannot resolve a 1e-5 error (||A||^2 - ||G||^2 loses it): the job is redone in
+    # float64 instead of returning a result that breaks the bound
+    monkeypatch.setattr(tk, "FLOAT64_EPS", 0.0)
+    a = low_rank(rng, (8, 9, 3, 7, 6), (3, 3, 2, 3, 3)).astype(np.float32)
+    seen = []
+    with caplog.at_level("INFO", logger="ttcore.decompositions.tucker"):
+        t = ttcore.tucker(a, eps=1e-5, progress=lambda f, m: seen.append(f))
+    assert "redoing in float64" in caplog.text
+    assert all(b >= a_ - 1e-12 for a_, b in zip(seen, seen[1:], strict=False))  # no jump back
+    assert t.core.dtype == np.float64
+    assert t.error <= 1e-5
+    assert rel(dense(t), a.astype(np.float64)) <= 1e-5
