@@ -3,7 +3,7 @@
 numpy/scipy only: this package never imports a GUI or plotting library.
 """
 
-from ._validate import InsufficientMemoryError
+from ._validate import InsufficientMemoryError, ToleranceWarning
 from .decompositions import Decomposition, TensorTrain, Tucker, tt_svd, tucker
 from .progress import Cancelled, ProgressCallback
 
@@ -13,6 +13,7 @@ __all__ = [
     "InsufficientMemoryError",
     "ProgressCallback",
     "TensorTrain",
+    "ToleranceWarning",
     "Tucker",
     "tt_svd",
     "tucker",

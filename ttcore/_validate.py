@@ -14,17 +14,26 @@ from numpy.typing import ArrayLike, NDArray
 
 __all__ = [
     "InsufficientMemoryError",
+    "ToleranceWarning",
     "available_memory",
     "check_array",
     "check_eps",
     "check_indices",
     "check_memory",
     "check_order",
+    "format_bytes",
 ]
 
 
 class InsufficientMemoryError(MemoryError):
     """A job was refused up front because its working set would not fit in memory."""
+
+
+class ToleranceWarning(UserWarning):
+    """A result was returned that does not meet the requested tolerance (e.g. a rank cap bound).
+
+    The result's ``error`` still states the achieved relative error exactly.
+    """
 
 
 def available_memory() -> int:
@@ -69,9 +78,18 @@ def check_memory(nbytes: int, what: str, fraction: float = 0.9) -> None:
         limit = min(limit, int(float(env)))
     if nbytes > limit:
         raise InsufficientMemoryError(
-            f"{what} needs about {nbytes / 2**30:.2f} GiB but only {limit / 2**30:.2f} GiB "
-            "may be used; decode a slice or a subset instead, or crop the input"
+            f"{what} needs about {format_bytes(nbytes)} but only {format_bytes(limit)} may be "
+            "used; work on a crop or a down-sampled copy, decode a slice instead of the whole "
+            "tensor, or free memory"
         )
+
+
+def format_bytes(n: float) -> str:
+    """``n`` bytes as a short human-readable string (``"1.25 GiB"``, ``"300 kiB"``)."""
+    for unit, size in (("GiB", 2**30), ("MiB", 2**20), ("kiB", 2**10)):
+        if abs(n) >= size:
+            return f"{n / size:.3g} {unit}"
+    return f"{int(n)} B"
 
 
 def check_array(array: ArrayLike, name: str = "array") -> np.ndarray:

@@ -138,7 +138,7 @@ def test_working_set_stays_within_the_plan(rng, monkeypatch, ranks):
 def test_refuses_up_front_when_memory_would_not_fit(btf_like, monkeypatch):
     monkeypatch.setenv("TTBTF_MAX_BYTES", "1000")
     calls = []
-    with pytest.raises(InsufficientMemoryError, match="GiB"):
+    with pytest.raises(InsufficientMemoryError, match=r"needs about .* but only 1000 B may be used"):
         ttcore.tucker(btf_like, ranks=(4, 4, 3, 3, 3), progress=lambda f, m: calls.append(f))
     assert calls == []
 
@@ -316,8 +316,8 @@ def test_bad_arrays_are_refused():
         ttcore.tucker(np.float32(3), ranks=1)
     with pytest.raises(ValueError, match="NaN"):
         ttcore.tucker(np.array([[1.0, np.nan], [0, 1]]), ranks=1)
-    with pytest.raises(ValueError, match="zeros"):
-        ttcore.tucker(np.zeros((3, 4)), ranks=1)
+    zero = ttcore.tucker(np.zeros((3, 4)), ranks=1)  # all zeros is exact, not an error
+    assert zero.error == 0.0 and not zero.full().any() and zero.ranks == (1, 1)
 
 
 def test_bad_queries_are_refused(small_tucker):

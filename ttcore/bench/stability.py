@@ -24,6 +24,7 @@ Tucker on it, and classifies what happened:
 from __future__ import annotations
 
 import contextlib
+import logging
 import math
 import platform
 import time
@@ -170,6 +171,13 @@ def _lapack_fails_once() -> Iterator[None]:
         yield
 
 
+@contextlib.contextmanager
+def _small_memory() -> Iterator[None]:
+    """Pretend only 100 kB may be used (the env override of :func:`check_memory`)."""
+    with mock.patch.dict("os.environ", {"TTBTF_MAX_BYTES": "1e5"}):
+        yield
+
+
 def _nan(rng: np.random.Generator) -> np.ndarray:
     a = rng.random((6, 5, 4))
     a[2, 3, 1] = np.nan
@@ -230,6 +238,9 @@ CASES: tuple[Case, ...] = (
          tt_kwargs={"max_rank": 2}, tucker_kwargs={"ranks": (2, 2, 2)}),
     Case("nan", "one NaN value", _nan, 0.1, _REFUSED),
     Case("inf", "one Inf value", _inf, 0.1, _REFUSED),
+    Case("too-big-for-memory", "a 40^3 tensor when only 100 kB may be used: refused with the "
+         "estimate before allocating", lambda rng: rng.random((40, 40, 40)), 0.1, _REFUSED,
+         patch=_small_memory),
     Case("lapack-fails", "the first eigh and SVD raise LinAlgError (gesdd not converging)",
          lambda rng: rng.random((10, 9, 8)), 1e-3, _OK, patch=_lapack_fails_once),
 )
@@ -269,6 +280,28 @@ def run_case(case: Case, method: Method, seed: int = 0) -> Outcome:
     a = case.make(np.random.default_rng(seed))
     ctx = case.patch() if case.patch is not None else contextlib.nullcontext()
     t0 = time.perf_counter()
+    logged = _Recorder()
+    logger = logging.getLogger("ttcore")
+    logger.addHandler(logged)
+    try:
+        return _run(case, method, a, ctx, t0, logged)
+    finally:
+        logger.removeHandler(logged)
+
+
+class _Recorder(logging.Handler):
+    """Collects the warnings ttcore logs (fallbacks it took) during one run."""
+
+    def __init__(self) -> None:
+        super().__init__(logging.WARNING)
+        self.messages: list[str] = []
+
+    def emit(self, record: logging.LogRecord) -> None:
+        self.messages.append(record.getMessage())
+
+
+def _run(case: Case, method: Method, a: np.ndarray, ctx: Any, t0: float,
+         logged: _Recorder) -> Outcome:
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:
@@ -289,7 +322,8 @@ def run_case(case: Case, method: Method, seed: int = 0) -> Outcome:
     bound = None if method == "tucker" and "ranks" in case.tucker_kwargs else case.eps + F32_SLACK
     out = Outcome(case.name, method, "ok", "", ranks=tuple(int(r) for r in dec.ranks),
                   reported_error=reported, true_error=true, bound=bound,
-                  fallback=_fallbacks(dec), seconds=seconds)
+                  fallback="; ".join([f for f in [_fallbacks(dec), *logged.messages] if f]),
+                  seconds=seconds)
     if reported is None or not math.isfinite(reported) or \
             abs(reported - true) > 1e-4 * max(1.0, true) + F32_SLACK:
         out.kind, out.detail = "WRONG", f"reported error {reported} but true error {true:.3g}"

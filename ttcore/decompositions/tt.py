@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import logging
 import math
+import warnings
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from typing import Any, Literal
 
@@ -47,7 +48,8 @@ import numpy as np
 import scipy.linalg
 from numpy.typing import ArrayLike, DTypeLike
 
-from .._validate import check_array, check_eps, check_indices, check_memory, check_order
+from .._validate import (ToleranceWarning, check_array, check_eps, check_indices, check_memory,
+                         check_order)
 from ..progress import ProgressCallback, report
 from .base import Decomposition, balance_powers_of_two, relative_difference
 
@@ -271,6 +273,19 @@ def _eigh_desc(gram: np.ndarray, norm2: float, allowance: float, max_rank: int |
 
 def _truncate(mat: _Matrix, norm2: float | None, rel: float, max_rank: int | None,
               dtype: np.dtype, progress: ProgressCallback | None, label: str) -> _Truncation:
+    """:func:`_truncate_fast`, falling back to an exact SVD when LAPACK fails to converge."""
+    try:
+        return _truncate_fast(mat, norm2, rel, max_rank, dtype, progress, label)
+    except np.linalg.LinAlgError as exc:
+        log.warning("%s: %s; retrying with an exact SVD", label, exc)
+        tr = _truncate_svd(mat, rel, max_rank, dtype, progress, label)
+        tr.method += "-fallback"
+        return tr
+
+
+def _truncate_fast(mat: _Matrix, norm2: float | None, rel: float, max_rank: int | None,
+                   dtype: np.dtype, progress: ProgressCallback | None,
+                   label: str) -> _Truncation:
     """Truncate ``mat`` to the smallest rank whose measured discarded energy fits the budget.
 
     The budget is ``rel * ||M||_F^2``. ``norm2`` is ``||M||_F^2`` (float64) if
@@ -628,6 +643,10 @@ def tt_svd(
     assert norm2 is not None
     report(progress, 1.0, "TT-SVD: done")
     error = math.sqrt(spent / norm2) if norm2 > 0 else 0.0
+    if capped_any and error > eps:
+        warnings.warn(f"max_rank={max_rank} binds: the achieved relative error {error:.4g} "
+                      f"exceeds eps={eps:g}; raise max_rank to meet the tolerance",
+                      ToleranceWarning, stacklevel=2)
     return TensorTrain(cores, perm, error=error, norm=math.sqrt(norm2), rank_capped=capped_any,
                        eps=eps, methods=tuple(methods))
 
@@ -1307,6 +1326,10 @@ class TensorTrain(Decomposition):
             capped |= tr.capped
             report(progress, 0.3 + 0.7 * (k + 1) / n_cores, "TT rounding")
         e_round = math.sqrt(spent / norm2) if norm2 > 0 else 0.0
+        if capped and spent > total * (1 + 1e-9):
+            warnings.warn(f"max_rank={max_rank} binds: rounding discards more than eps={eps:g} "
+                          "allows; the result's error states what was achieved",
+                          ToleranceWarning, stacklevel=2)
         # ranks never increase: a QR can only keep or lower them, truncation too
         out_dtype = self._fcores[0].dtype
         new_cores = [c.astype(out_dtype) for c in cores]

@@ -198,7 +198,15 @@ def _sq_norm(t: np.ndarray, progress: ProgressCallback | None = None) -> float:
 
 def _leading(g: np.ndarray, rank: int) -> tuple[np.ndarray, np.ndarray]:
     """Leading ``rank`` eigenvectors of a symmetric PSD matrix, and all eigenvalues (descending)."""
-    w, v = scipy.linalg.eigh(g)
+    try:
+        w, v = scipy.linalg.eigh(g)
+    except np.linalg.LinAlgError as exc:  # LAPACK did not converge: another driver, then SVD
+        log.warning("eigh failed (%s); retrying with the QR-iteration driver", exc)
+        try:
+            w, v = scipy.linalg.eigh(g, driver="ev")
+        except np.linalg.LinAlgError:
+            u, sv, _ = np.linalg.svd(g)  # a symmetric PSD matrix: singular = eigen pairs
+            w, v = sv[::-1], u[:, ::-1]
     w, v = w[::-1], v[:, ::-1]
     return np.ascontiguousarray(v[:, :rank]), np.maximum(w, 0.0)
 
@@ -394,8 +402,12 @@ def _tucker(a: np.ndarray, fixed: tuple[int, ...] | None, eps: float | None, ite
     w_norm, w_init = 0.04, 0.36 if iters else 0.96
     w_iter = (1.0 - w_norm - w_init) / max(1, iters)
     norm2 = _sq_norm(a, scaled(progress, 0.0, w_norm))
-    if norm2 == 0.0:
-        raise ValueError("the tensor is all zeros; there is nothing to decompose")
+    if norm2 == 0.0:  # exactly representable: a zero core (the requested ranks, else 1)
+        ranks0 = fixed if fixed is not None else (1,) * ndim
+        log.info("the tensor is all zeros: returning a zero Tucker of ranks %s", ranks0)
+        return Tucker(np.zeros(ranks0, dtype=work),
+                      [np.eye(n, r, dtype=work) for n, r in zip(shape, ranks0, strict=True)],
+                      0.0, [0.0], 0.0)
 
     # ---- initialisation: ST-HOSVD ----
     factors: list[np.ndarray | None] = [None] * ndim
