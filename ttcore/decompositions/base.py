@@ -24,18 +24,18 @@ from numpy.typing import ArrayLike, DTypeLike
 
 from .._validate import check_memory
 
-__all__ = ["Decomposition", "balance_powers_of_two", "distance_from_inner_products"]
+__all__ = ["Decomposition", "balance_powers_of_two", "relative_difference"]
 
 
-def distance_from_inner_products(aa: float, ab: float, bb: float,
-                                 norm: float | None = None) -> float:
-    """``||A - B|| / ref`` from float64 inner products, without decoding either tensor.
+def relative_difference(self_sq: float, cross: float, other_sq: float, ref: float) -> float:
+    """``||X - Y|| / ref`` from the inner products ``<X,X>``, ``<X,Y>``, ``<Y,Y>``.
 
-    ``ref`` is ``norm`` (the norm of the original data) when given, else ``||A||``.
-    Used for ``storage_error``: ``A`` is the decomposition, ``B`` its cast copy.
+    How a storage cast's error is measured without the dense tensor: with the
+    inner products in float64 the cancellation leaves ~1e-15 relative precision
+    on ``||X - Y||^2``, ample for float16's ~1e-7. Returns 0 when ``ref`` is 0.
     """
-    ref2 = norm * norm if norm else aa
-    return math.sqrt(max(0.0, aa - 2.0 * ab + bb) / ref2) if ref2 > 0 else 0.0
+    diff2 = self_sq - 2.0 * cross + other_sq
+    return math.sqrt(max(0.0, diff2)) / ref if ref else 0.0
 
 
 def balance_powers_of_two(arrays: Sequence[np.ndarray], dtype: DTypeLike = np.float16,

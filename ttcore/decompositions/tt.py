@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import logging
 import math
+import warnings
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from typing import Any, Literal
 
@@ -47,9 +48,10 @@ import numpy as np
 import scipy.linalg
 from numpy.typing import ArrayLike, DTypeLike
 
-from .._validate import check_array, check_eps, check_indices, check_memory, check_order
+from .._validate import (ToleranceWarning, check_array, check_eps, check_indices, check_memory,
+                         check_order)
 from ..progress import ProgressCallback, report
-from .base import Decomposition
+from .base import Decomposition, balance_powers_of_two, relative_difference
 
 __all__ = ["TensorTrain", "tt_svd"]
 
@@ -72,7 +74,6 @@ _PARTIAL_EIGH_MIN = 1024
 _PARTIAL_K_MIN = 64
 #: Short sides above this use the randomized range finder instead of a Gram matrix.
 _GRAM_MAX = 8192
-_FLOAT16_MAX = float(np.finfo(np.float16).max)
 
 
 # --------------------------------------------------------------------------
@@ -272,6 +273,19 @@ def _eigh_desc(gram: np.ndarray, norm2: float, allowance: float, max_rank: int |
 
 def _truncate(mat: _Matrix, norm2: float | None, rel: float, max_rank: int | None,
               dtype: np.dtype, progress: ProgressCallback | None, label: str) -> _Truncation:
+    """:func:`_truncate_fast`, falling back to an exact SVD when LAPACK fails to converge."""
+    try:
+        return _truncate_fast(mat, norm2, rel, max_rank, dtype, progress, label)
+    except np.linalg.LinAlgError as exc:
+        log.warning("%s: %s; retrying with an exact SVD", label, exc)
+        tr = _truncate_svd(mat, rel, max_rank, dtype, progress, label)
+        tr.method += "-fallback"
+        return tr
+
+
+def _truncate_fast(mat: _Matrix, norm2: float | None, rel: float, max_rank: int | None,
+                   dtype: np.dtype, progress: ProgressCallback | None,
+                   label: str) -> _Truncation:
     """Truncate ``mat`` to the smallest rank whose measured discarded energy fits the budget.
 
     The budget is ``rel * ||M||_F^2``. ``norm2`` is ``||M||_F^2`` (float64) if
@@ -629,6 +643,10 @@ def tt_svd(
     assert norm2 is not None
     report(progress, 1.0, "TT-SVD: done")
     error = math.sqrt(spent / norm2) if norm2 > 0 else 0.0
+    if capped_any and error > eps:
+        warnings.warn(f"max_rank={max_rank} binds: the achieved relative error {error:.4g} "
+                      f"exceeds eps={eps:g}; raise max_rank to meet the tolerance",
+                      ToleranceWarning, stacklevel=2)
     return TensorTrain(cores, perm, error=error, norm=math.sqrt(norm2), rank_capped=capped_any,
                        eps=eps, methods=tuple(methods))
 
@@ -722,6 +740,16 @@ def _grouped_apply(v: np.ndarray, core: np.ndarray, ix: np.ndarray) -> np.ndarra
 class TensorTrain(Decomposition):
     """A tensor in tensor-train format, with the mode order it was compressed in.
 
+    The object is immutable (the cores are read-only). Decoding works on float32
+    (or float64) copies of float16 cores made once. Random access
+    (:meth:`evaluate`, :meth:`fibers`) keeps products of leading and trailing
+    cores (at most :attr:`cache_limit` elements each; for a BTF in order
+    x, y, c, v, l the (x, y, c) and (v, l) halves) and answers a batch by
+    gathering rows of them plus one GEMM per distinct index of any core in
+    between; the plan is chosen by a cost model and the caches are bought
+    rent-or-buy (:meth:`warm_up` builds them at once). :meth:`slice` contracts
+    the cores in the cheapest order (matrix-chain dynamic programming).
+
     Parameters
     ----------
     cores
@@ -742,7 +770,10 @@ class TensorTrain(Decomposition):
     eps
         The tolerance that was requested.
     methods
-        Factorisation used per TT-SVD step (``"gram32"``, ``"gram64"``, ``"svd64"``).
+        Factorisation used per TT-SVD step: ``"gram32"``/``"gram64"`` (Gram +
+        full eigh), ``"gram32r"``/``"gram64r"`` (Gram + randomized subspace
+        iteration), ``"rand32"``/``"rand64"`` (randomized range finder),
+        ``"svd64"`` (exact SVD).
 
     Attributes
     ----------
@@ -826,6 +857,7 @@ class TensorTrain(Decomposition):
         self._work: tuple[np.ndarray, ...] | None = None
         self._left_cache: dict[int, np.ndarray] = {}
         self._right_cache: dict[int, np.ndarray] = {}
+        self._regret: dict[int, float] = {}  # rent-or-buy bookkeeping of the caches
 
     # ---- description ----------------------------------------------------
 
@@ -915,7 +947,8 @@ class TensorTrain(Decomposition):
     #: Cost of one extra GEMM call in multiply-adds (Python and BLAS call overhead).
     _CALL_COST = 25_000
 
-    def _plan(self, fibre: int | None, mrows: int) -> tuple[int, int, bool]:
+    def _plan(self, fibre: int | None, mrows: int, force: bool = False
+              ) -> tuple[int, int, bool]:
         """Cheapest ``(a, b, expand)`` for ``mrows`` queries.
 
         Cores ``0..a-1`` are answered by a cached prefix product, cores
@@ -923,20 +956,32 @@ class TensorTrain(Decomposition):
         per distinct index. A fibre is either carried through the middle cores
         (``expand=False``) or expanded into one query per fibre entry so it can
         come from a cache too (``expand=True``). Caches are built once and kept.
+
+        Missing caches are bought rent-or-buy: while the best plan needs caches
+        not built yet, calls use the best plan over the existing caches and add
+        what they lose to a regret; once the regret reaches the build cost the
+        caches are built (at most twice the optimal total cost, a one-off query
+        never pays for a large cache). :meth:`warm_up` builds them at once.
         """
         dims = [c.shape[1] for c in self._cores]
         ranks = [c.shape[0] for c in self._cores] + [1]
         n_cores = len(dims)
         limit = self.cache_limit
         left_ok = [True, True]
+        left_build = [0.0, 0.0]  # multiply-adds to build the prefix cache of length a
         size = dims[0]
         for a in range(2, n_cores + 1):
+            step = 0.0 if a in self._left_cache else size * ranks[a - 1] * dims[a - 1] * ranks[a]
+            left_build.append(left_build[a - 1] + step)
             size *= dims[a - 1]
             left_ok.append(size * ranks[a] <= limit)
         right_ok = [False] * (n_cores + 1)
         right_ok[n_cores] = right_ok[n_cores - 1] = True
+        right_build = [0.0] * (n_cores + 1)
         size = dims[n_cores - 1]
         for b in range(n_cores - 2, -1, -1):
+            step = 0.0 if b in self._right_cache else size * ranks[b + 1] * dims[b] * ranks[b]
+            right_build[b] = right_build[b + 1] + step
             size *= dims[b]
             right_ok[b] = size * ranks[b] <= limit
 
@@ -952,7 +997,8 @@ class TensorTrain(Decomposition):
                     total += min(rows * rep, dims[k]) * self._CALL_COST
             return total + rows * rep * ranks[b]  # the final dot with the suffix
 
-        best: tuple[float, int, int, bool] = (math.inf, 1, n_cores, False)
+        warm: tuple[float, float, int, int, bool] = (math.inf, 0.0, 1, n_cores, False)
+        have: tuple[float, int, int, bool] = (math.inf, 1, n_cores, False)
         options = [(False, fibre)] if fibre is None else [(False, fibre), (True, None)]
         for expand, fib in options:
             rows = mrows * (dims[fibre] if expand and fibre is not None else 1)
@@ -963,9 +1009,34 @@ class TensorTrain(Decomposition):
                     if not right_ok[b] or (fib is not None and b <= fib):
                         continue
                     c = cost(a, b, rows, fib)
-                    if c < best[0]:
-                        best = (c, a, b, expand)
-        return best[1], best[2], best[3]
+                    build = left_build[a] + right_build[b]
+                    if c < warm[0]:
+                        warm = (c, build, a, b, expand)
+                    if build == 0.0 and c < have[0]:
+                        have = (c, a, b, expand)
+        if force or warm[1] == 0.0:
+            return warm[2], warm[3], warm[4]
+        key = -1 if fibre is None else fibre
+        regret = self._regret.get(key, 0.0) + have[0] - warm[0]
+        if regret >= warm[1]:
+            self._regret[key] = 0.0
+            return warm[2], warm[3], warm[4]
+        self._regret[key] = regret
+        return have[1], have[2], have[3]
+
+    def warm_up(self, axis: int | None = 2, queries: int = 1000) -> None:
+        """Build the caches random access of ``queries`` points (fibres along ``axis``) wants.
+
+        Optional: queries build them by themselves after a few calls. Call it
+        once before interactive use (a renderer, a texel probe) so the first
+        queries are fast too. ``axis=None`` prepares :meth:`evaluate`.
+        """
+        fibre = None if axis is None else self._pos[self._check_axis(axis)]
+        a, b, _ = self._plan(fibre, queries, force=True)
+        if a > 1:
+            self._left(a)
+        if b < len(self._cores):
+            self._right(b)
 
     def _eval_tt(self, t: np.ndarray, fibre: int | None = None) -> np.ndarray:
         """Values (or fibres along TT position ``fibre``) at TT-ordered indices ``t``."""
@@ -1255,6 +1326,10 @@ class TensorTrain(Decomposition):
             capped |= tr.capped
             report(progress, 0.3 + 0.7 * (k + 1) / n_cores, "TT rounding")
         e_round = math.sqrt(spent / norm2) if norm2 > 0 else 0.0
+        if capped and spent > total * (1 + 1e-9):
+            warnings.warn(f"max_rank={max_rank} binds: rounding discards more than eps={eps:g} "
+                          "allows; the result's error states what was achieved",
+                          ToleranceWarning, stacklevel=2)
         # ranks never increase: a QR can only keep or lower them, truncation too
         out_dtype = self._fcores[0].dtype
         new_cores = [c.astype(out_dtype) for c in cores]
@@ -1294,20 +1369,10 @@ class TensorTrain(Decomposition):
             raise ValueError(f"storage dtype must be float16, float32 or float64, got {dt}")
         src = self._fcores
         if dt == np.float16:
-            maxes = [float(np.max(np.abs(c))) for c in src]
-            if min(maxes) == 0.0:
-                scaled = list(src)
-            else:
-                logs = np.log2(maxes)
-                target = float(np.mean(logs))
-                exps = [int(round(target - lg)) for lg in logs]
-                exps[-1] -= sum(exps)  # product of scales is exactly 1
-                scaled = [np.ldexp(c, e) for c, e in zip(src, exps, strict=True)]
-            top = max(float(np.max(np.abs(c))) for c in scaled)
-            if top > _FLOAT16_MAX:
-                raise ValueError(
-                    f"cores cannot be stored as float16: balanced magnitude {top:.3g} exceeds "
-                    f"{_FLOAT16_MAX}; store float32")
+            try:
+                scaled = balance_powers_of_two(src, np.float16)
+            except ValueError as exc:
+                raise ValueError(f"TT cores {exc}") from None
             new = [c.astype(np.float16) for c in scaled]
         else:
             new = [c.astype(dt) for c in src]
@@ -1316,10 +1381,10 @@ class TensorTrain(Decomposition):
                           storage_error=self.storage_error, rounding_error=self.rounding_error,
                           eps=self.eps, methods=self.methods)
         if dt.itemsize < self.dtype.itemsize:
-            diff2 = self.dot(self) - 2.0 * self.dot(out) + out.dot(out)
-            ref = self.norm if self.norm else self.frobenius_norm()
-            added = math.sqrt(max(0.0, diff2)) / ref if ref else 0.0
-            out.storage_error = self.storage_error + added
+            self_sq = self.dot(self)
+            ref = self.norm if self.norm else math.sqrt(max(0.0, self_sq))
+            out.storage_error = self.storage_error + relative_difference(
+                self_sq, self.dot(out), out.dot(out), ref)
         return out
 
     def to_arrays(self) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
