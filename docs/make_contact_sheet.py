@@ -57,7 +57,7 @@ def main() -> None:
             ax.set_xticks([])
             ax.set_yticks([])
     fig.suptitle(f"ttbtf synthetic materials ({args.size} x {args.size} texels, Bonn 81 x 81 "
-                 "directions; images in display order, x right, y down)", fontsize=10)
+                 "directions; images in display order, x right, y down)", fontsize=10, y=0.905)
     fig.savefig(args.out, dpi=110, bbox_inches="tight")
     print(f"wrote {args.out}")
 

@@ -31,6 +31,7 @@ import time
 import zlib
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
@@ -296,7 +297,7 @@ def _stone(n: int, seed: int) -> _Surface:
     albedo = colours[kind] * (1 + 0.25 * rough + 0.12 * grain)[..., None]
     speck = _smooth(1.4, 2.2, grain)
     albedo = albedo * (1 - 0.7 * speck)[..., None]
-    albedo = _palette([1 - mortar], [(1.0, 1.0, 1.0)]) * albedo + mortar[..., None] * np.array(
+    albedo = (1 - mortar)[..., None] * albedo + mortar[..., None] * np.array(
         [0.55, 0.52, 0.45]) * (1 + 0.15 * grain)[..., None]
     alpha = np.where(polished, 0.2, 0.5) * (1 - mortar) + 0.8 * mortar
     return _Surface(height=0.05 * height, albedo=np.clip(albedo, 0.01, 1), f0=_full(n, 0.045),
@@ -593,7 +594,7 @@ def _canonical(name: str) -> str:
     return key
 
 
-def _cache_path(name: str, size: int, seed: int):  # noqa: ANN202 - pathlib.Path
+def _cache_path(name: str, size: int, seed: int) -> Path:
     return _cache.cache_dir() / f"synthetic-{name}-{size}-s{seed}-v{GENERATOR_VERSION}.npy"
 
 
