@@ -25,8 +25,11 @@ synth = importlib.import_module("ttcore.btf.synthetic")
 def rank_error(data: np.ndarray, rank: int = 16) -> float:
     """Relative error of the best rank-``rank`` approximation of the (V*L) x rest unfolding."""
     vl = data.shape[3] * data.shape[4]
-    a = np.asarray(data).reshape(-1, vl).astype(np.float32)  # rows: texels x colour
-    gram = (a.T @ a).astype(np.float64) if a.shape[0] > vl else (a @ a.T).astype(np.float64)
+    flat = np.asarray(data).reshape(-1, vl)  # rows: texels x colour, columns: (v, l)
+    gram = np.zeros((vl, vl))
+    for r0 in range(0, flat.shape[0], 8192):  # blocks keep the float copy small
+        block = flat[r0:r0 + 8192].astype(np.float32)
+        gram += block.T @ block
     top = scipy.sparse.linalg.eigsh(gram, k=rank, which="LA", return_eigenvectors=False,
                                     v0=np.ones(gram.shape[0]))
     total = np.trace(gram)
