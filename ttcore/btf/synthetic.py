@@ -47,7 +47,7 @@ __all__ = ["DEFAULT_MATERIAL", "GENERATOR_VERSION", "default", "materials", "syn
 log = logging.getLogger(__name__)
 
 #: Bump when the rendered values change (invalidates cached materials).
-GENERATOR_VERSION = 1
+GENERATOR_VERSION = 2
 
 #: The material the app and the CLI open when given nothing.
 DEFAULT_MATERIAL = "corduroy"
