@@ -1,0 +1,493 @@
+"""The ``.ttbtf`` compressed BTF file: save atomically, load with every field checked.
+
+Layout (all integers little-endian; full description in ``docs/FORMAT.md``)::
+
+    offset  size  field
+    0       8     magic  b"\\x89TTBTF\\r\\n"
+    8       4     format version (uint32)
+    12      4     header length H in bytes (uint32, at most MAX_HEADER_BYTES)
+    16      8     payload length P in bytes (uint64)
+    24      H     header: UTF-8 JSON object (method, shapes, metadata, array table)
+    24+H    pad   zeros up to the next multiple of 64
+    D       P     payload: the arrays' raw little-endian bytes, C order, each 64-byte aligned
+    D+P     32    SHA-256 of every byte before it
+
+No pickle anywhere: the header is JSON and the payload raw numbers. The
+reader checks the preamble against the file size before reading anything
+else, the checksum before parsing, and every array's dtype, shape and place
+before allocating; anything wrong raises :class:`FormatError`.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import hashlib
+import json
+import logging
+import math
+import os
+from collections.abc import Iterator, Mapping
+from pathlib import Path
+from typing import IO, TYPE_CHECKING, Any, Union
+
+import numpy as np
+
+from ._atomic import atomic_open
+from ._validate import check_memory
+from .decompositions.base import Decomposition
+from .progress import ProgressCallback, report
+
+if TYPE_CHECKING:
+    from .codec import CompressedBTF
+
+__all__ = [
+    "FORMAT_VERSION",
+    "MAGIC",
+    "MAX_HEADER_BYTES",
+    "FormatError",
+    "load",
+    "read_header",
+    "save",
+]
+
+log = logging.getLogger(__name__)
+
+MAGIC = b"\x89TTBTF\r\n"
+FORMAT_VERSION = 1
+MAX_HEADER_BYTES = 16 * 2**20
+ALIGN = 64
+PREAMBLE_BYTES = 24
+DIGEST_BYTES = 32
+#: dtypes an array in the payload may have (numpy ``dtype.str`` spelling)
+DTYPES = ("<f2", "<f4", "<f8", "<i4", "<i8", "|u1")
+MAX_ARRAYS = 4096
+MAX_NDIM = 16
+_CHUNK = 1 << 22
+
+
+Source = Union[str, "os.PathLike[str]", IO[bytes]]
+"""Where a file is read from: a path or a seekable binary file object."""
+
+
+class FormatError(ValueError):
+    """A file is not a readable ``.ttbtf`` file: foreign, truncated, corrupt or too new."""
+
+
+def _aligned(n: int) -> int:
+    return -(-n // ALIGN) * ALIGN
+
+
+# ---- JSON helpers -------------------------------------------------------------
+
+
+def _jsonable(obj: Any) -> Any:
+    """Plain JSON types only; non-finite floats become the strings "inf", "-inf", "nan"."""
+    if isinstance(obj, Mapping):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return [_jsonable(v) for v in obj.tolist()]
+    if isinstance(obj, (bool, np.bool_)):
+        return bool(obj)
+    if isinstance(obj, (int, np.integer)):
+        return int(obj)
+    if isinstance(obj, (float, np.floating)):
+        v = float(obj)
+        if math.isfinite(v):
+            return v
+        return "nan" if math.isnan(v) else ("inf" if v > 0 else "-inf")
+    if obj is None or isinstance(obj, str):
+        return obj
+    if isinstance(obj, os.PathLike):
+        return os.fspath(obj)
+    raise TypeError(f"cannot store {type(obj).__name__} in a .ttbtf header: {obj!r}")
+
+
+def _unfloat(d: Mapping[str, Any]) -> dict[str, Any]:
+    """Inverse of the non-finite spelling of :func:`_jsonable`, one level deep."""
+    special = {"inf": math.inf, "-inf": -math.inf, "nan": math.nan}
+    return {k: special.get(v, v) if isinstance(v, str) else v for k, v in d.items()}
+
+
+# ---- writing ------------------------------------------------------------------
+
+
+def _array_table(arrays: Mapping[str, np.ndarray]) -> tuple[list[dict[str, Any]], int,
+                                                            list[np.ndarray]]:
+    table, data, offset = [], [], 0
+    for name, arr in arrays.items():
+        a = np.asarray(arr)
+        little = a.dtype.newbyteorder("<") if a.dtype.byteorder == ">" else a.dtype
+        a = np.ascontiguousarray(a, dtype=little)
+        if a.dtype.str not in DTYPES:
+            raise TypeError(f"array {name!r} has dtype {a.dtype}; a .ttbtf file holds only "
+                            f"{', '.join(DTYPES)}")
+        offset = _aligned(offset)
+        table.append({"name": str(name), "dtype": a.dtype.str, "shape": list(a.shape),
+                      "offset": offset, "nbytes": int(a.nbytes)})
+        data.append(a)
+        offset += a.nbytes
+    return table, offset, data
+
+
+def encode_header(compressed: CompressedBTF) -> tuple[bytes, int, list[np.ndarray]]:
+    """Build the JSON header and the payload arrays of ``compressed``.
+
+    Returns
+    -------
+    (header bytes, payload length, arrays in payload order)
+    """
+    from . import __version__
+
+    dec = compressed.decomposition
+    meta, arrays = dec.to_arrays()
+    table, payload_len, data = _array_table(arrays)
+    storage = sorted({a.dtype.name for a in data if a.dtype.kind == "f"})
+    header = {
+        "format": "ttbtf",
+        "format_version": FORMAT_VERSION,
+        "software": f"ttbtf {__version__}",
+        "created_utc": _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),
+        "method": dec.method,
+        "shape": list(dec.shape),
+        "axes": list(compressed.axes),
+        "order": list(compressed.order),
+        "ranks": list(dec.ranks),
+        "dtype": storage[0] if len(storage) == 1 else storage,
+        "btf": {
+            "name": compressed.name,
+            "encoding": compressed.encoding,
+            "source_dtype": compressed.source_dtype,
+            "views": compressed.views.to_dict(),
+            "lights": compressed.lights.to_dict(),
+            "provenance": compressed.provenance,
+        },
+        "settings": compressed.settings,
+        "metrics": compressed.metrics,
+        "decomposition": meta,
+        "arrays": table,
+        "payload_nbytes": payload_len,
+    }
+    raw = json.dumps(_jsonable(header), allow_nan=False, separators=(",", ":"),
+                     ensure_ascii=False).encode("utf-8")
+    if len(raw) > MAX_HEADER_BYTES:
+        raise ValueError(f"the header would be {len(raw)} bytes, more than the format's limit of "
+                         f"{MAX_HEADER_BYTES}; shorten the provenance or settings")
+    return raw, payload_len, data
+
+
+def save(path: str | os.PathLike[str], compressed: CompressedBTF,
+         progress: ProgressCallback | None = None) -> Path:
+    """Write ``compressed`` to ``path`` atomically.
+
+    The file is written beside ``path`` under a temporary name, flushed to
+    disk and renamed; on any failure (including :class:`ttcore.Cancelled`
+    from ``progress``) the temporary file is removed and ``path`` is left as
+    it was.
+
+    Parameters
+    ----------
+    path
+        Destination (the suffix ``.ttbtf`` is suggested, not enforced).
+    compressed
+        The result of :func:`ttcore.codec.compress` (or :func:`load`).
+    progress
+        ``progress(fraction, message)``; may cancel.
+
+    Returns
+    -------
+    pathlib.Path
+        ``path``.
+    """
+    path = Path(path)
+    header, payload_len, data = encode_header(compressed)
+    digest = hashlib.sha256()
+    total = max(1, payload_len)
+    done = 0
+    with atomic_open(path, "wb") as fh:
+        def put(b: bytes | memoryview) -> None:
+            digest.update(b)
+            fh.write(b)
+
+        put(MAGIC + FORMAT_VERSION.to_bytes(4, "little") + len(header).to_bytes(4, "little")
+            + payload_len.to_bytes(8, "little"))
+        put(header)
+        put(bytes(_aligned(PREAMBLE_BYTES + len(header)) - PREAMBLE_BYTES - len(header)))
+        pos = 0
+        for a in data:
+            pad = _aligned(pos) - pos
+            if pad:
+                put(bytes(pad))
+            flat = a.reshape(-1).view(np.uint8)
+            for start in range(0, flat.size, _CHUNK):
+                put(memoryview(flat[start:start + _CHUNK]))
+                done += min(_CHUNK, flat.size - start)
+                report(progress, done / total, f"writing {path.name}")
+            pos = _aligned(pos) + a.nbytes
+        fh.write(digest.digest())
+        # the last cancellation point comes before the rename: once renamed, the file stays
+        report(progress, 1.0, f"writing {path.name}")
+    log.info("saved %s (%d bytes of coefficients)", path, payload_len)
+    return path
+
+
+# ---- reading ------------------------------------------------------------------
+
+
+def _fail(path: Path, what: str) -> FormatError:
+    return FormatError(f"{path}: {what}")
+
+
+def _read_exact(fh: Any, n: int, path: Path, what: str) -> bytes:
+    b = fh.read(n)
+    if len(b) != n:
+        raise _fail(path, f"file ends inside the {what} (truncated?)")
+    return b
+
+
+def _preamble(fh: Any, path: Path, size: int) -> tuple[int, int, int]:
+    """Check magic, version and lengths against the file size; return (H, data offset, P)."""
+    head = fh.read(PREAMBLE_BYTES)
+    if len(head) < len(MAGIC) or head[:len(MAGIC)] != MAGIC:
+        if MAGIC.startswith(head[:len(MAGIC)]) and len(head) < len(MAGIC):
+            raise _fail(path, f"file is only {size} bytes, too short for a .ttbtf file "
+                              "(truncated?)")
+        raise _fail(path, "not a .ttbtf file (wrong magic bytes); expected a file written by "
+                          "'ttbtf compress' or ttcore.format.save")
+    if len(head) < PREAMBLE_BYTES:
+        raise _fail(path, f"file is only {size} bytes, too short for a .ttbtf file (truncated?)")
+    version = int.from_bytes(head[8:12], "little")
+    hlen = int.from_bytes(head[12:16], "little")
+    plen = int.from_bytes(head[16:24], "little")
+    if version > FORMAT_VERSION:
+        raise _fail(path, f"written in .ttbtf format version {version}, newer than this reader "
+                          f"(version {FORMAT_VERSION}); upgrade ttbtf to open it")
+    if version < 1:
+        raise _fail(path, f"invalid format version {version} (corrupt file)")
+    if hlen < 2 or hlen > MAX_HEADER_BYTES:
+        raise _fail(path, f"header length {hlen} bytes is outside 2..{MAX_HEADER_BYTES} "
+                          "(corrupt file)")
+    data_at = _aligned(PREAMBLE_BYTES + hlen)
+    expect = data_at + plen + DIGEST_BYTES
+    if expect != size:
+        what = "truncated" if expect > size else "has trailing bytes"
+        raise _fail(path, f"file is {size} bytes but its preamble describes {expect} bytes "
+                          f"(header {hlen}, payload {plen}): {what} or corrupt")
+    return hlen, data_at, plen
+
+
+def _verify_digest(fh: Any, path: Path, upto: int) -> None:
+    fh.seek(0)
+    digest = hashlib.sha256()
+    left = upto
+    while left:
+        b = fh.read(min(_CHUNK, left))
+        if not b:
+            raise _fail(path, "file shrank while being read")
+        digest.update(b)
+        left -= len(b)
+    stored = fh.read(DIGEST_BYTES)
+    if stored != digest.digest():
+        raise _fail(path, "checksum mismatch: the file is corrupt (changed after it was written "
+                          "or damaged in transfer)")
+
+
+def _expect(cond: bool, path: Path, what: str) -> None:
+    if not cond:
+        raise _fail(path, f"invalid header: {what}")
+
+
+def _is_int(v: Any) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+def _check_header(h: Any, path: Path, plen: int) -> list[dict[str, Any]]:
+    """Validate the structure of a parsed header; return its array table."""
+    _expect(isinstance(h, dict), path, "not a JSON object")
+    _expect(h.get("format") == "ttbtf", path, "field 'format' is not 'ttbtf'")
+    _expect(h.get("format_version") == FORMAT_VERSION, path,
+            f"'format_version' {h.get('format_version')!r} differs from the preamble's")
+    _expect(isinstance(h.get("method"), str), path, "'method' missing or not a string")
+    for key in ("shape", "order", "ranks", "axes"):
+        _expect(isinstance(h.get(key), list), path, f"'{key}' missing or not a list")
+    shape, order = h["shape"], h["order"]
+    _expect(0 < len(shape) <= MAX_NDIM and all(_is_int(s) and s >= 1 for s in shape), path,
+            f"'shape' {shape!r} is not a list of positive integers")
+    _expect(sorted(order) == list(range(len(shape))) if all(_is_int(o) for o in order)
+            else False, path, f"'order' {order!r} is not a permutation of the axes")
+    _expect(len(h["axes"]) == len(shape) and all(isinstance(a, str) for a in h["axes"]), path,
+            "'axes' does not name every axis")
+    _expect(all(_is_int(r) and r >= 0 for r in h["ranks"]), path, "'ranks' are not integers")
+    for key in ("btf", "settings", "metrics", "decomposition"):
+        _expect(isinstance(h.get(key), dict), path, f"'{key}' missing or not an object")
+    btf = h["btf"]
+    _expect(isinstance(btf.get("name"), str) and isinstance(btf.get("encoding"), str), path,
+            "'btf' lacks 'name' or 'encoding'")
+    for key in ("views", "lights"):
+        _expect(isinstance(btf.get(key), dict), path, f"'btf.{key}' missing")
+    _expect(isinstance(btf.get("provenance", {}), dict), path, "'btf.provenance' not an object")
+    _expect(h.get("payload_nbytes") == plen, path,
+            f"'payload_nbytes' {h.get('payload_nbytes')!r} differs from the preamble's {plen}")
+    table = h.get("arrays")
+    _expect(isinstance(table, list) and len(table) <= MAX_ARRAYS, path,
+            "'arrays' missing, not a list, or too long")
+    names, pos = set(), 0
+    for i, e in enumerate(table):
+        _expect(isinstance(e, dict), path, f"array entry {i} is not an object")
+        name, dt, shp, off, nb = (e.get(k) for k in ("name", "dtype", "shape", "offset",
+                                                     "nbytes"))
+        _expect(isinstance(name, str) and 0 < len(name) <= 256 and name not in names, path,
+                f"array entry {i} has a missing, overlong or repeated name")
+        names.add(name)
+        _expect(dt in DTYPES, path, f"array {name!r} has dtype {dt!r}; allowed: {DTYPES}")
+        _expect(isinstance(shp, list) and len(shp) <= MAX_NDIM
+                and all(_is_int(s) and 0 <= s <= plen for s in shp), path,
+                f"array {name!r} has an invalid shape {shp!r}")
+        count = math.prod(shp)
+        _expect(_is_int(nb) and nb == count * np.dtype(dt).itemsize, path,
+                f"array {name!r}: 'nbytes' {nb!r} does not match shape {shp} and dtype {dt}")
+        _expect(_is_int(off) and off == _aligned(pos), path,
+                f"array {name!r}: offset {off!r} is not where the format puts it "
+                f"({_aligned(pos)})")
+        pos = off + nb
+        _expect(pos <= plen, path, f"array {name!r} ends at {pos}, beyond the payload ({plen})")
+    _expect(pos == plen, path, f"the arrays fill {pos} bytes but the payload has {plen}")
+    return table
+
+
+def _parse(fh: Any, path: Path, hlen: int, plen: int) -> tuple[dict[str, Any],
+                                                               list[dict[str, Any]]]:
+    fh.seek(PREAMBLE_BYTES)
+    raw = _read_exact(fh, hlen, path, "header")
+    try:
+        header = json.loads(raw.decode("utf-8"))
+    except (UnicodeDecodeError, ValueError, RecursionError) as exc:
+        raise _fail(path, f"header is not valid UTF-8 JSON ({exc})") from None
+    return header, _check_header(header, path, plen)
+
+
+def _opened(source: Source) -> Any:
+    """A context manager giving (binary file, display path, size) for a path or a file object."""
+    import contextlib
+
+    @contextlib.contextmanager
+    def ctx() -> Iterator[tuple[Any, Path, int]]:
+        if hasattr(source, "read") and hasattr(source, "seek"):
+            fh = source
+            name = Path(str(getattr(source, "name", "<stream>")))
+            fh.seek(0, os.SEEK_END)
+            size = fh.tell()
+            fh.seek(0)
+            yield fh, name, size
+        else:
+            path = Path(source)  # type: ignore[arg-type]
+            with open(path, "rb") as f:
+                yield f, path, os.fstat(f.fileno()).st_size
+
+    return ctx()
+
+
+def read_header(source: Source, verify: bool = True) -> dict[str, Any]:
+    """The validated JSON header of a ``.ttbtf`` file, without reading the arrays.
+
+    Parameters
+    ----------
+    source
+        A path, or a seekable binary file object.
+    verify
+        Also check the SHA-256 checksum (reads the whole file once).
+
+    Raises
+    ------
+    FormatError
+        If the file is foreign, truncated, corrupt or too new.
+    OSError
+        If the file cannot be opened.
+    """
+    with _opened(source) as (fh, path, size):
+        hlen, data_at, plen = _preamble(fh, path, size)
+        if verify:
+            _verify_digest(fh, path, data_at + plen)
+        header, _ = _parse(fh, path, hlen, plen)
+    header["metrics"] = _unfloat(header["metrics"])
+    return header
+
+
+def _decomposition_class(method: str) -> type[Decomposition] | None:
+    from . import decompositions  # noqa: F401  (registers TT and Tucker)
+
+    seen, stack = [], list(Decomposition.__subclasses__())
+    while stack:
+        cls = stack.pop()
+        seen.append(cls)
+        stack.extend(cls.__subclasses__())
+    for cls in seen:
+        if getattr(cls, "method", "") == method and not getattr(cls, "__abstractmethods__", ()):
+            return cls
+    return None
+
+
+def load(source: Source) -> CompressedBTF:
+    """Read a ``.ttbtf`` file (a path, or a seekable binary file object such as ``io.BytesIO``).
+
+    Everything is checked before it is used: the magic, the version, the
+    header and payload lengths against the file size, the SHA-256 checksum,
+    the header's structure, every array's dtype (a fixed whitelist), shape and
+    position, and the memory the arrays need.
+
+    Raises
+    ------
+    FormatError
+        For a foreign (wrong magic), truncated, corrupt or too-new file, with a
+        message saying which.
+    InsufficientMemoryError
+        If the arrays would not fit in the available memory.
+    OSError
+        If the file cannot be opened.
+    """
+    from .btf.directions import Directions
+    from .codec import CompressedBTF
+
+    with _opened(source) as (fh, path, size):
+        hlen, data_at, plen = _preamble(fh, path, size)
+        _verify_digest(fh, path, data_at + plen)
+        header, table = _parse(fh, path, hlen, plen)
+        method = header["method"]
+        cls = _decomposition_class(method)
+        if cls is None:
+            raise _fail(path, f"unknown method {method!r}; this ttbtf reads "
+                              "'tt' and 'tucker' files")
+        check_memory(plen * 2, f"loading {path.name}")
+        arrays: dict[str, np.ndarray] = {}
+        for e in table:
+            a = np.empty(e["shape"], dtype=np.dtype(e["dtype"]))
+            fh.seek(data_at + e["offset"])
+            if fh.readinto(memoryview(a.reshape(-1).view(np.uint8))) != e["nbytes"]:
+                raise _fail(path, f"file ends inside array {e['name']!r} (truncated?)")
+            arrays[e["name"]] = a
+    try:
+        dec = cls.from_arrays(header["decomposition"], arrays)
+        btf = header["btf"]
+        views = Directions.from_dict(btf["views"])
+        lights = Directions.from_dict(btf["lights"])
+        result = CompressedBTF(
+            decomposition=dec, order=tuple(header["order"]), name=btf["name"],
+            views=views, lights=lights, encoding=btf["encoding"],
+            settings=dict(header["settings"]), metrics=_unfloat(header["metrics"]),
+            provenance=dict(btf.get("provenance", {})),
+            source_dtype=str(btf.get("source_dtype", "uint8")),
+            axes=tuple(header["axes"]),
+        )
+    except FormatError:
+        raise
+    except (ValueError, TypeError, KeyError, IndexError, AttributeError, ArithmeticError,
+            RecursionError) as exc:
+        what = f"missing entry {exc}" if isinstance(exc, KeyError) else str(exc)
+        raise _fail(path, f"inconsistent content: {what}") from None
+    if tuple(dec.shape) != tuple(header["shape"]) or list(dec.ranks) != header["ranks"]:
+        raise _fail(path, f"inconsistent content: the arrays describe shape {dec.shape} and "
+                          f"ranks {dec.ranks}, the header {header['shape']} and "
+                          f"{header['ranks']}")
+    log.info("loaded %s: %s %s ranks %s", path, method, dec.shape, dec.ranks)
+    return result
