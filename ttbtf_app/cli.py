@@ -1,30 +1,689 @@
-"""The ``ttbtf`` command line (imports no GUI library)."""
+"""The ``ttbtf`` command line (imports no GUI or plotting library at import time).
+
+Exit codes: 0 success, 2 bad usage or bad input (one line on stderr), 1 anything else
+(one line on stderr, no traceback; ``--debug`` shows it).
+"""
 
 from __future__ import annotations
 
 import argparse
+import csv
+import json
+import logging
+import math
+import os
+import platform
 import sys
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any, NoReturn
+
+import numpy as np
 
 import ttcore
+
+log = logging.getLogger("ttbtf")
+
+EPILOG_INPUT = """\
+INPUT is a BTF: a UBO2003 zip or folder, an image stack folder, or the name of a built-in
+synthetic material (see 'ttbtf synth --list'). Without INPUT the built-in default material
+is used. --size, --crop, --step, --views and --lights cut it down for quick runs."""
+
+
+class UsageError(Exception):
+    """Bad usage or bad input: exit code 2."""
+
+
+class Parser(argparse.ArgumentParser):
+    """An argument parser whose errors are one line (raised, so main() picks the exit code)."""
+
+    def error(self, message: str) -> NoReturn:
+        raise UsageError(f"{message} (see '{self.prog} --help')")
+
+
+# ---- small parsers -----------------------------------------------------------------------
+
+
+def _ints(text: str, what: str, n: int | None = None) -> list[int]:
+    try:
+        out = [int(p) for p in text.replace(" ", "").split(",") if p != ""]
+    except ValueError:
+        raise UsageError(f"{what} must be comma-separated integers, got {text!r}") from None
+    if not out or (n is not None and len(out) != n):
+        raise UsageError(f"{what} needs {n or 'at least one'} comma-separated integers, "
+                         f"got {text!r}")
+    return out
+
+
+def _selection(text: str | None, what: str) -> slice | list[int] | None:
+    """``a:b[:c]`` (a Python slice) or ``i,j,k`` (indices)."""
+    if text is None:
+        return None
+    if ":" in text:
+        parts = text.split(":")
+        if len(parts) > 3:
+            raise UsageError(f"{what} slice must be start:stop[:step], got {text!r}")
+        try:
+            nums = [int(p) if p.strip() else None for p in parts]
+        except ValueError:
+            raise UsageError(f"{what} slice must hold integers, got {text!r}") from None
+        if len(nums) == 3 and nums[2] is not None and nums[2] < 1:
+            raise UsageError(f"{what} slice step must be >= 1, got {text!r}")
+        return slice(*nums)
+    return _ints(text, what)
+
+
+def _crop(text: str | None) -> tuple[slice | None, slice | None]:
+    if text is None:
+        return None, None
+    try:
+        xs, ys = text.split(",")
+        x = _selection(xs, "--crop x")
+        y = _selection(ys, "--crop y")
+    except ValueError:
+        raise UsageError(f"--crop must be X0:X1,Y0:Y1, got {text!r}") from None
+    if not isinstance(x, slice) or not isinstance(y, slice):
+        raise UsageError(f"--crop must be X0:X1,Y0:Y1, got {text!r}")
+    return x, y
+
+
+# ---- progress and output -------------------------------------------------------------------
+
+
+class Bar:
+    """A tqdm progress bar on stderr behind ttcore's ``progress(fraction, message)`` callback."""
+
+    def __init__(self, enabled: bool | None) -> None:
+        from tqdm import tqdm
+
+        # tqdm's disable=None: only when stderr is a terminal
+        disable = False if enabled else (None if enabled is None else True)
+        self._bar = tqdm(total=1000, file=sys.stderr, disable=disable, leave=False,
+                         bar_format="{desc:<32.32} {percentage:3.0f}%|{bar}| {elapsed}")
+
+    def __call__(self, fraction: float, message: str) -> None:
+        if self._bar.disable:
+            return
+        self._bar.n = int(1000 * min(1.0, max(0.0, fraction)))
+        self._bar.set_description_str(message, refresh=False)
+        self._bar.refresh()
+
+    def close(self) -> None:
+        self._bar.close()
+
+    def __enter__(self) -> Bar:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def _progress(args: argparse.Namespace) -> Bar:
+    return Bar(False if args.quiet else (True if args.progress else None))
+
+
+def _emit(args: argparse.Namespace, obj: dict[str, Any], text: Callable[[], str]) -> None:
+    """Print one JSON object (``--json``) or the human-readable text."""
+    from ttcore.format import jsonable
+
+    if getattr(args, "json", False):
+        sys.stdout.write(json.dumps(jsonable(obj), allow_nan=False) + "\n")
+    else:
+        sys.stdout.write(text().rstrip("\n") + "\n")
+    sys.stdout.flush()
+
+
+def _fmt(v: Any, spec: str = ".4g") -> str:
+    if v is None:
+        return "-"
+    if isinstance(v, float) and math.isinf(v):
+        return "inf"
+    return format(v, spec)
+
+
+# ---- opening the input -----------------------------------------------------------------
+
+
+def _add_input(p: argparse.ArgumentParser, optional: bool = True) -> None:
+    p.add_argument("input", nargs="?" if optional else None, metavar="INPUT",
+                   help="BTF source or built-in material name (default: the built-in material)")
+    g = p.add_argument_group("input selection")
+    g.add_argument("--size", type=int, metavar="N",
+                   help="texels a side for a built-in material (default: its own default)")
+    g.add_argument("--crop", metavar="X0:X1,Y0:Y1", help="keep only this texel window")
+    g.add_argument("--step", type=int, default=1, metavar="S",
+                   help="keep every S-th texel in x and y")
+    g.add_argument("--views", metavar="SPEC",
+                   help="view subset: start:stop[:step] or i,j,k (indices into the sampling)")
+    g.add_argument("--lights", metavar="SPEC", help="light subset, as --views")
+
+
+def open_input(args: argparse.Namespace, progress: Any = None) -> ttcore.btf.BTF:
+    """The BTF named by ``args.input`` (or the default material), cut down as asked."""
+    import ttcore.btf as tb
+
+    spec = args.input
+    size = getattr(args, "size", None)
+    if size is not None and size < 1:
+        raise UsageError(f"--size must be >= 1, got {size}")
+    kwargs = {} if size is None else {"size": size}
+    if spec is None:
+        btf = tb.default(**kwargs)
+    elif os.path.exists(spec):
+        if size is not None:
+            raise UsageError("--size applies to built-in materials; use --crop or --step "
+                             "for a file")
+        btf = tb.load(spec)
+    else:
+        name = spec.split(":", 1)[1] if spec.startswith("synthetic:") else spec
+        names = tb.materials()
+        if name not in names:
+            raise UsageError(f"{spec!r} is neither an existing file or folder nor a built-in "
+                             f"material ({', '.join(names)})")
+        btf = tb.synthetic(name, progress=progress, **kwargs)
+    x, y = _crop(getattr(args, "crop", None))
+    views = _selection(getattr(args, "views", None), "--views")
+    lights = _selection(getattr(args, "lights", None), "--lights")
+    step = getattr(args, "step", 1)
+    if step < 1:
+        raise UsageError(f"--step must be >= 1, got {step}")
+    if any(s is not None for s in (x, y, views, lights)) or step != 1:
+        for sel, n, what in ((views, btf.shape[3], "--views"), (lights, btf.shape[4],
+                                                                   "--lights")):
+            if isinstance(sel, list) and (min(sel) < 0 or max(sel) >= n):
+                raise UsageError(f"{what} indices must lie in 0..{n - 1}, got {sel}")
+        btf = btf.crop(x=x, y=y, views=views, lights=lights, step=step)
+    log.info("input %s: %s", btf.name, btf.shape)
+    return btf
+
+
+# ---- commands --------------------------------------------------------------------------
+
+
+def cmd_synth(args: argparse.Namespace) -> int:
+    import ttcore.btf as tb
+
+    names = tb.materials()
+    if args.list:
+        _emit(args, {"materials": names}, lambda: "\n".join(names))
+        return 0
+    if args.name is None or args.output is None:
+        raise UsageError("synth needs a material NAME and -o OUT (or --list)")
+    if args.name not in names:
+        raise UsageError(f"unknown material {args.name!r}; choose one of {', '.join(names)}")
+    kwargs = {} if args.size is None else {"size": args.size}
+    t0 = time.perf_counter()
+    with _progress(args) as bar:
+        btf = tb.synthetic(args.name, progress=bar, **kwargs)
+        out = Path(args.output)
+        tb.save(btf, out, progress=bar)
+    obj = {"output": str(out), "name": btf.name, "shape": list(btf.shape),
+           "encoding": btf.encoding, "seconds": time.perf_counter() - t0}
+    _emit(args, obj, lambda: f"wrote {out}: {btf.name} {_shape(btf.shape)}")
+    return 0
+
+
+def _shape(shape: Sequence[int]) -> str:
+    return " x ".join(str(s) for s in shape)
+
+
+def _describe(c: Any, extra: dict[str, Any] | None = None) -> str:
+    s = c.summary()
+    lines = [
+        f"{c.name}: {s['method']} {_shape(s['shape'])} ({','.join(s['axes'])}), "
+        f"{c.encoding}",
+        f"  order       {s['order']}",
+        f"  ranks       {', '.join(str(r) for r in s['ranks'])}",
+        f"  size        {s['nbytes']:,} bytes ({s['storage']}), ratio "
+        f"{_fmt(s['compression_ratio'], '.1f')}:1 vs 8-bit",
+        f"  PSNR        {_fmt(s['psnr'], '.2f')} dB, relative error "
+        f"{_fmt(s['relative_error'], '.4g')}",
+        f"  decode      {_fmt(s['ops_per_texel'], ',')} ops/texel, "
+        f"{_fmt(s['t_random_ms'], '.4g')} ms/texel (1000 random, batched)",
+        f"  compressed  in {_fmt(s['t_decompose_s'], '.3g')} s",
+    ]
+    for k, v in (extra or {}).items():
+        lines.append(f"  {k:<11} {v}")
+    return "\n".join(lines)
+
+
+def cmd_info(args: argparse.Namespace) -> int:
+    from ttcore import format as fmt
+
+    path = Path(args.file)
+    if not path.is_file():
+        raise UsageError(f"no such file: {path}")
+    c = fmt.load(path)
+    header = fmt.read_header(path, verify=False)
+    obj = c.summary()
+    obj.update(file=str(path), file_bytes=path.stat().st_size,
+               format_version=header["format_version"], created_utc=header.get("created_utc"),
+               software=header.get("software"), views=len(c.views), lights=len(c.lights),
+               metrics=c.metrics)
+    _emit(args, obj, lambda: _describe(c, {"file": f"{path} ({obj['file_bytes']:,} bytes, "
+                                                   f"format {obj['format_version']})"}))
+    return 0
+
+
+def _eps_ranks(args: argparse.Namespace) -> tuple[float | None, Any]:
+    ranks: Any = None
+    if args.ranks is not None:
+        r = _ints(args.ranks, "--ranks")
+        if args.method == "tt":
+            if len(r) != 1:
+                raise UsageError("for --method tt, --ranks is one rank cap (e.g. --ranks 64)")
+            ranks = r[0]
+        else:
+            if len(r) not in (1, 5):
+                raise UsageError("for --method tucker, --ranks is R,R,3,r,r (one per axis)")
+            ranks = r if len(r) == 5 else r[0]
+    return args.eps, ranks
+
+
+def cmd_compress(args: argparse.Namespace) -> int:
+    from ttcore import codec
+
+    if args.output is None:
+        raise UsageError("compress needs -o OUT.ttbtf")
+    out = Path(args.output)
+    if not out.parent.is_dir():
+        raise UsageError(f"output folder {out.parent} does not exist")
+    eps, ranks = _eps_ranks(args)
+    t0 = time.perf_counter()
+    with _progress(args) as bar:
+        btf = open_input(args, bar)
+        t_load = time.perf_counter() - t0
+        c = codec.compress(btf, method=args.method, eps=eps, ranks=ranks, order=args.order,
+                           storage=args.storage, progress=bar)
+        t1 = time.perf_counter()
+        c.save(out, progress=bar)
+        t_save = time.perf_counter() - t1
+    obj = c.summary()
+    obj.update(output=str(out), file_bytes=out.stat().st_size, t_load_s=t_load,
+               t_save_s=t_save)
+    _emit(args, obj, lambda: _describe(c, {"wrote": f"{out} ({obj['file_bytes']:,} bytes)"}))
+    return 0
+
+
+def _srgb_encode(lin: np.ndarray) -> np.ndarray:
+    lin = np.clip(lin, 0.0, 1.0)
+    return np.where(lin <= 0.0031308, 12.92 * lin, 1.055 * np.power(lin, 1 / 2.4) - 0.055)
+
+
+def _srgb_decode(enc: np.ndarray) -> np.ndarray:
+    enc = np.clip(enc, 0.0, 1.0)
+    return np.where(enc <= 0.04045, enc / 12.92, np.power((enc + 0.055) / 1.055, 2.4))
+
+
+def write_image(path: Path, img: np.ndarray, encoding: str, peak: float) -> None:
+    """Write a (Y, X, C) image atomically with OpenImageIO.
+
+    8-bit formats get gamma-encoded 8-bit values (srgb8 data as decoded, rounded
+    and clipped; linear data normalised by ``peak`` and sRGB-encoded). Float
+    formats (EXR, HDR, float TIFF) get linear values: srgb8 data is decoded from
+    sRGB to linear 0..1, linear data is written as is.
+    """
+    import OpenImageIO as oiio
+
+    from ttcore._atomic import atomic_path
+
+    suffix = path.suffix.lower()
+    floating = suffix in (".exr", ".hdr")
+    if floating:
+        pixels = (_srgb_decode(img / 255.0) if encoding == "srgb8" else img).astype(np.float32)
+        fmt = oiio.HALF if suffix == ".exr" else oiio.FLOAT
+    else:
+        vals = img if encoding == "srgb8" else 255.0 * _srgb_encode(img / max(peak, 1e-30))
+        pixels = np.clip(np.rint(vals), 0, 255).astype(np.uint8)
+        fmt = oiio.UINT8
+    with atomic_path(path) as tmp:
+        out = oiio.ImageOutput.create(str(path))
+        if out is None:
+            raise UsageError(f"cannot write {path.name}: OpenImageIO knows no writer for "
+                             f"'{suffix}' (use .png, .exr, .tif, .jpg)")
+        spec = oiio.ImageSpec(pixels.shape[1], pixels.shape[0], pixels.shape[2], fmt)
+        if not out.open(str(tmp), spec):
+            raise OSError(f"cannot write {path}: {oiio.geterror() or out.geterror()}")
+        ok = out.write_image(np.ascontiguousarray(pixels))
+        out.close()
+        if not ok:
+            raise OSError(f"writing {path} failed: {out.geterror()}")
+
+
+def read_texel_indices(path: Path) -> np.ndarray:
+    """``(M, 4)`` integers x, y, v, l from a CSV (optional header line) or an .npy file."""
+    if path.suffix.lower() == ".npy":
+        try:
+            a = np.load(path, allow_pickle=False)
+        except ValueError as exc:
+            raise UsageError(f"{path}: not a plain .npy array ({exc})") from None
+        if a.ndim != 2 or a.shape[1] != 4 or not np.issubdtype(a.dtype, np.integer):
+            raise UsageError(f"{path}: need an (M, 4) integer array of x, y, v, l; got "
+                             f"{a.shape} {a.dtype}")
+        return a.astype(np.intp)
+    rows = []
+    with open(path, newline="", encoding="utf-8") as fh:
+        for n, row in enumerate(csv.reader(fh), start=1):
+            cells = [c.strip() for c in row]
+            if not cells or all(c == "" for c in cells) or cells[0].startswith("#"):
+                continue
+            try:
+                vals = [int(c) for c in cells]
+            except ValueError:
+                if not rows and n == 1:
+                    continue               # a header line
+                raise UsageError(f"{path} line {n}: expected 4 integers x,y,v,l, got "
+                                 f"{','.join(cells)!r}") from None
+            if len(vals) != 4:
+                raise UsageError(f"{path} line {n}: expected 4 values x,y,v,l, got {len(vals)}")
+            rows.append(vals)
+    if not rows:
+        raise UsageError(f"{path}: no texel rows (expected lines x,y,v,l)")
+    return np.asarray(rows, dtype=np.intp)
+
+
+def cmd_decode(args: argparse.Namespace) -> int:
+    from ttcore import format as fmt
+    from ttcore._atomic import atomic_open
+
+    path = Path(args.file)
+    if not path.is_file():
+        raise UsageError(f"no such file: {path}")
+    if (args.slice is None) == (args.texels is None):
+        raise UsageError("decode needs exactly one of --slice V,L and --texels IDX.csv")
+    out = Path(args.output)
+    if not out.parent.is_dir():
+        raise UsageError(f"output folder {out.parent} does not exist")
+    c = fmt.load(path)
+    t0 = time.perf_counter()
+    if args.slice is not None:
+        v, l = _ints(args.slice, "--slice", 2)  # noqa: E741
+        nv, nl = c.shape[3], c.shape[4]
+        if not (0 <= v < nv and 0 <= l < nl):
+            raise UsageError(f"--slice {v},{l} is out of range: views 0..{nv - 1}, "
+                             f"lights 0..{nl - 1}")
+        img = c.image(v, l)
+        write_image(out, img, c.encoding, c.peak)
+        obj = {"output": str(out), "kind": "slice", "view": v, "light": l,
+               "shape": list(img.shape), "seconds": time.perf_counter() - t0}
+        text = f"wrote {out}: view {v}, light {l}, {img.shape[1]} x {img.shape[0]} pixels"
+    else:
+        idx = read_texel_indices(Path(args.texels))
+        x, y, _, nv, nl = c.shape
+        for k, (name, n) in enumerate((("x", x), ("y", y), ("v", nv), ("l", nl))):
+            bad = (idx[:, k] < 0) | (idx[:, k] >= n)
+            if bad.any():
+                row = int(np.argmax(bad))
+                raise UsageError(f"texel row {row + 1}: {name} = {int(idx[row, k])} is out of "
+                                 f"range 0..{n - 1}")
+        vals = c.texels(idx)
+        suffix = out.suffix.lower()
+        if suffix == ".npy":
+            with atomic_open(out, "wb") as fh:
+                np.save(fh, vals.astype(np.float32), allow_pickle=False)
+        elif suffix == ".csv":
+            names = ["r", "g", "b"] if vals.shape[1] == 3 else [f"c{k}" for k in
+                                                                 range(vals.shape[1])]
+            with atomic_open(out, "w") as fh:
+                w = csv.writer(fh, lineterminator="\n")
+                w.writerow(names)
+                w.writerows([[f"{v:.6g}" for v in row] for row in vals.tolist()])
+        else:
+            raise UsageError(f"--texels writes .csv or .npy, not {out.name!r}")
+        obj = {"output": str(out), "kind": "texels", "count": int(vals.shape[0]),
+               "seconds": time.perf_counter() - t0}
+        text = f"wrote {out}: {vals.shape[0]} texels x {vals.shape[1]} colours"
+    _emit(args, obj, lambda: text)
+    return 0
+
+
+def _row(label: str, c: Any) -> dict[str, Any]:
+    m = c.metrics
+    return {"algorithm": label, "space_mb": m["nbytes"] / 2**20, "nbytes": m["nbytes"],
+            "ranks": list(c.ranks), "t_decompose_s": m["t_decompose_s"],
+            "t_random_ms": m["t_random_ms"], "t_random_single_ms": m.get("t_random_single_ms"),
+            "ops_per_texel": m["ops_per_texel"], "psnr": m["psnr"],
+            "relative_error": m["relative_error"], "order": c.order_names}
+
+
+def table_text(rows: Sequence[dict[str, Any]]) -> str:
+    """The paper's Table 1 layout, one line per row."""
+    head = (f"{'Algorithm':<9} {'Space (MB)':>10}  {'Tensor ranks':<22} {'T_D (s)':>8} "
+            f"{'T_R (ms)':>9} {'Operations':>11} {'PSNR (dB)':>9}")
+    lines = [head, "-" * len(head)]
+    for r in rows:
+        ranks = ", ".join(str(k) for k in r["ranks"])
+        lines.append(f"{r['algorithm']:<9} {r['space_mb']:>10.3f}  {ranks:<22} "
+                     f"{r['t_decompose_s']:>8.3f} {r['t_random_ms']:>9.5f} "
+                     f"{r['ops_per_texel']:>11,} {_fmt(r['psnr'], '.3f'):>9}")
+    return "\n".join(lines)
+
+
+def cmd_compare(args: argparse.Namespace) -> int:
+    from ttcore import codec
+
+    if args.tucker_ranks is not None and args.tucker_eps is not None:
+        raise UsageError("give --tucker-ranks or --tucker-eps, not both")
+    ranks = None if args.tucker_ranks is None else _ints(args.tucker_ranks, "--tucker-ranks", 5)
+    eps = args.tucker_eps if ranks is not None or args.tucker_eps is not None else \
+        codec.DEFAULT_EPS
+    t0 = time.perf_counter()
+    with _progress(args) as bar:
+        btf = open_input(args, bar)
+        nsvd = codec.compress(btf, "tucker", eps=eps, ranks=ranks, progress=bar)
+        tt1, tt2 = codec.match_tucker(btf, nsvd, progress=bar, order=args.order)
+    rows = [_row("N-SVD", nsvd), _row("TT (1)", tt1), _row("TT (2)", tt2)]
+    base = rows[0]
+    vs = []
+    for r in rows[1:]:
+        vs.append({"algorithm": r["algorithm"], "size_ratio": r["nbytes"] / base["nbytes"],
+                   "psnr_gain_db": r["psnr"] - base["psnr"],
+                   "t_random_speedup": base["t_random_ms"] / max(r["t_random_ms"], 1e-12),
+                   "ops_ratio": base["ops_per_texel"] / max(1, r["ops_per_texel"])})
+    obj = {"btf": {"name": btf.name, "shape": list(btf.shape), "encoding": btf.encoding},
+           "rows": rows, "vs_tucker": vs, "seconds": time.perf_counter() - t0}
+
+    def text() -> str:
+        out = [f"{btf.name}: {_shape(btf.shape)} ({btf.encoding}); MB = 2^20 bytes of 16-bit "
+               "coefficients; T_R per texel (3 colours), 1000 random texels in one batch",
+               table_text(rows), ""]
+        for v in vs:
+            out.append(f"{v['algorithm']} vs N-SVD: size x{v['size_ratio']:.3f}, PSNR "
+                       f"{v['psnr_gain_db']:+.2f} dB, T_R {v['t_random_speedup']:.1f}x faster, "
+                       f"{v['ops_ratio']:.1f}x fewer operations")
+        return "\n".join(out)
+
+    _emit(args, obj, text)
+    return 0
+
+
+def bench_quick(args: argparse.Namespace) -> dict[str, Any]:
+    """TT and Tucker at the same eps on the (default) material: time, size, speed."""
+    from ttcore import codec
+
+    eps = args.eps if args.eps is not None else codec.DEFAULT_EPS
+    with _progress(args) as bar:
+        btf = open_input(args, bar)
+        tt = codec.compress(btf, "tt", eps=eps, progress=bar)
+        tk = codec.compress(btf, "tucker", eps=eps, progress=bar)
+    rows = [_row("TT", tt), _row("Tucker", tk)]
+    return {"suite": "quick", "eps": eps,
+            "btf": {"name": btf.name, "shape": list(btf.shape)}, "rows": rows,
+            "ratios": {"t_random_tucker_over_tt": tk.metrics["t_random_ms"]
+                       / max(tt.metrics["t_random_ms"], 1e-12),
+                       "t_decompose_tucker_over_tt": tk.metrics["t_decompose_s"]
+                       / max(tt.metrics["t_decompose_s"], 1e-12),
+                       "nbytes_tucker_over_tt": tk.metrics["nbytes"] / tt.metrics["nbytes"]},
+            "machine": _machine()}
+
+
+def _machine() -> dict[str, Any]:
+    import scipy
+
+    return {"python": platform.python_version(), "numpy": np.__version__,
+            "scipy": scipy.__version__, "ttbtf": ttcore.__version__,
+            "cpus": os.cpu_count(), "platform": platform.platform()}
+
+
+#: ``ttbtf bench SUITE``: name -> (runner returning a JSON-able dict, help text).
+BENCH_SUITES: dict[str, tuple[Callable[[argparse.Namespace], dict[str, Any]], str]] = {
+    "quick": (bench_quick, "TT vs Tucker at the same eps on one BTF (seconds)"),
+}
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    runner, _ = BENCH_SUITES[args.suite]
+    obj = runner(args)
+
+    def text() -> str:
+        out = [f"bench {obj['suite']}: {obj['btf']['name']} {_shape(obj['btf']['shape'])}, "
+               f"eps {obj.get('eps')}", table_text(obj["rows"]), ""]
+        out += [f"{k}: {v:.3g}" for k, v in obj.get("ratios", {}).items()]
+        m = obj["machine"]
+        out.append(f"machine: {m['cpus']} cpus, {m['platform']}, numpy {m['numpy']}")
+        return "\n".join(out)
+
+    _emit(args, obj, text)
+    return 0
+
+
+# ---- the parser ------------------------------------------------------------------------
 
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``ttbtf``."""
-    parser = argparse.ArgumentParser(
+    common = Parser(add_help=False)
+    common.add_argument("--json", action="store_true",
+                        help="print one JSON object on stdout (for scripts)")
+    common.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
+    common.add_argument("--progress", action="store_true",
+                        help="progress bars even when stderr is not a terminal")
+    common.add_argument("-v", "--verbose", action="count", default=0,
+                        help="log what happens on stderr (-vv: more)")
+    common.add_argument("--debug", action="store_true", help="show tracebacks on failure")
+
+    parser = Parser(
         prog="ttbtf",
-        description="Compress and inspect bidirectional texture functions (BTFs) "
-        "with the tensor train and Tucker decompositions.",
+        description="Compress and inspect bidirectional texture functions (BTFs) with the "
+        "tensor train (TT-SVD) and, for comparison, Tucker / N-SVD (HOSVD + HOOI).",
+        epilog="Start with 'ttbtf compare' (TT vs Tucker on the built-in material), then "
+        "'ttbtf compress -o m.ttbtf', 'ttbtf info m.ttbtf' and 'ttbtf decode m.ttbtf --slice "
+        "40,40 -o s.png'. 'ttbtf COMMAND --help' explains each command.",
     )
     parser.add_argument("--version", action="version", version=f"ttbtf {ttcore.__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=Parser)
+
+    p = sub.add_parser("synth", parents=[common], help="write a built-in synthetic material",
+                       description="Generate a built-in synthetic material and write it as a "
+                       "UBO2003-style zip of images (readable as INPUT by the other commands).")
+    p.add_argument("name", nargs="?", metavar="NAME", help="material name (see --list)")
+    p.add_argument("-o", "--output", metavar="OUT.zip", help="where to write it")
+    p.add_argument("--size", type=int, metavar="N", help="texels a side (default 256)")
+    p.add_argument("--list", action="store_true", help="list the material names and exit")
+    p.set_defaults(func=cmd_synth)
+
+    p = sub.add_parser("info", parents=[common], help="describe a .ttbtf file",
+                       description="Print what a .ttbtf file holds: method, shape, mode order, "
+                       "ranks, size, and the PSNR / error measured when it was made.")
+    p.add_argument("file", metavar="FILE", help="a .ttbtf file")
+    p.set_defaults(func=cmd_info)
+
+    p = sub.add_parser("compress", parents=[common], help="compress a BTF to a .ttbtf file",
+                       description="Compress a BTF with the tensor train or Tucker and write a "
+                       ".ttbtf file. PSNR and relative error are measured against the input.",
+                       epilog=EPILOG_INPUT)
+    _add_input(p)
+    p.add_argument("-o", "--output", metavar="OUT.ttbtf", help="output file (required)")
+    p.add_argument("--method", choices=("tt", "tucker"), default="tt",
+                   help="tt (tensor train, default) or tucker (N-SVD)")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--eps", type=float, metavar="E",
+                   help="relative error tolerance in [0, 1) (default 0.05)")
+    g.add_argument("--ranks", metavar="R,...",
+                   help="ranks instead of eps: tt: one rank cap R; tucker: R,R,3,r,r")
+    p.add_argument("--order", metavar="x,y,c,v,l|auto",
+                   help="TT mode order as axis names (default x,y,c,v,l, the paper's) or "
+                   "'auto' (try orders on a down-sampled copy, keep the smallest)")
+    p.add_argument("--storage", choices=("float16", "float32"), default="float16",
+                   help="coefficient dtype in the file (default float16, as the paper)")
+    p.set_defaults(func=cmd_compress)
+
+    p = sub.add_parser("decode", parents=[common], help="decode a slice or texels",
+                       description="Decode part of a .ttbtf file: one (view, light) image "
+                       "(--slice, written as PNG/EXR/TIFF/JPEG by suffix; EXR gets linear "
+                       "values) or texels listed in a CSV/NPY file of rows x,y,v,l "
+                       "(--texels, written as CSV rows r,g,b or an (M, 3) .npy array).")
+    p.add_argument("file", metavar="FILE", help="a .ttbtf file")
+    p.add_argument("--slice", metavar="V,L", help="view and light index of the image")
+    p.add_argument("--texels", metavar="IDX.csv", help="CSV (or .npy) of rows x,y,v,l")
+    p.add_argument("-o", "--output", required=True, metavar="OUT", help="output file")
+    p.set_defaults(func=cmd_decode)
+
+    p = sub.add_parser("compare", parents=[common], help="TT vs Tucker on one BTF",
+                       description="Compress with Tucker (N-SVD: HOSVD + 3 HOOI iterations), "
+                       "then find the paper's TT(1) (smallest TT with at least Tucker's PSNR) "
+                       "and TT(2) (best-PSNR TT no larger than Tucker) and print them as the "
+                       "paper's Table 1.", epilog=EPILOG_INPUT)
+    _add_input(p)
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--tucker-eps", type=float, metavar="E",
+                   help="Tucker tolerance (default 0.05)")
+    g.add_argument("--tucker-ranks", metavar="R,R,3,r,r", help="Tucker ranks instead")
+    p.add_argument("--order", metavar="x,y,c,v,l|auto", help="TT mode order (default x,y,c,v,l)")
+    p.set_defaults(func=cmd_compare)
+
+    p = sub.add_parser("bench", parents=[common], help="benchmarks",
+                       description="Benchmarks. SUITE: " + "; ".join(
+                           f"{k}: {v[1]}" for k, v in BENCH_SUITES.items()),
+                       epilog=EPILOG_INPUT)
+    p.add_argument("suite", nargs="?", default="quick", choices=sorted(BENCH_SUITES),
+                   metavar="SUITE", help="which benchmark (default quick)")
+    _add_input(p)
+    p.add_argument("--eps", type=float, metavar="E", help="tolerance for both methods")
+    p.set_defaults(func=cmd_bench)
     return parser
+
+
+def _one_line(exc: BaseException) -> str:
+    text = " ".join(str(exc).split())
+    return text or type(exc).__name__
 
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``ttbtf``; returns the process exit code."""
     parser = build_parser()
-    parser.parse_args(argv)
-    parser.print_help()
-    return 0
+    debug = "--debug" in (sys.argv[1:] if argv is None else argv)
+    try:
+        args = parser.parse_args(argv)
+        if args.command is None:
+            parser.print_help(sys.stderr)
+            return 2
+        level = logging.WARNING - 10 * min(2, args.verbose)
+        logging.basicConfig(level=level, stream=sys.stderr,
+                            format="ttbtf: %(levelname)s %(name)s: %(message)s")
+        return int(args.func(args))
+    except SystemExit as exc:            # --help, --version
+        return int(exc.code or 0) if not isinstance(exc.code, str) else 2
+    except UsageError as exc:
+        sys.stderr.write(f"ttbtf: error: {_one_line(exc)}\n")
+        return 2
+    except KeyboardInterrupt:
+        sys.stderr.write("ttbtf: interrupted\n")
+        return 1
+    except Exception as exc:  # noqa: BLE001 - the one place that turns errors into exit codes
+        if debug:
+            raise
+        from ttcore import Cancelled
+        from ttcore.format import FormatError
+
+        code = 2 if isinstance(exc, (FormatError, ValueError, IndexError, KeyError,
+                                     FileNotFoundError, NotADirectoryError,
+                                     IsADirectoryError)) and not isinstance(exc, Cancelled) \
+            else 1
+        kind = "error" if code == 2 else type(exc).__name__
+        sys.stderr.write(f"ttbtf: {kind}: {_one_line(exc)}\n")
+        return code
 
 
 if __name__ == "__main__":

@@ -45,6 +45,7 @@ __all__ = [
     "MAGIC",
     "MAX_HEADER_BYTES",
     "FormatError",
+    "jsonable",
     "load",
     "read_header",
     "save",
@@ -80,14 +81,23 @@ def _aligned(n: int) -> int:
 # ---- JSON helpers -------------------------------------------------------------
 
 
-def _jsonable(obj: Any) -> Any:
-    """Plain JSON types only; non-finite floats become the strings "inf", "-inf", "nan"."""
+def jsonable(obj: Any) -> Any:
+    """``obj`` with plain JSON types only (numpy scalars and arrays, tuples, paths converted).
+
+    Non-finite floats become the strings ``"inf"``, ``"-inf"`` and ``"nan"`` so
+    the result passes ``json.dumps(..., allow_nan=False)`` (strict JSON).
+
+    Raises
+    ------
+    TypeError
+        For a value with no JSON form.
+    """
     if isinstance(obj, Mapping):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
+        return {str(k): jsonable(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
+        return [jsonable(v) for v in obj]
     if isinstance(obj, np.ndarray):
-        return [_jsonable(v) for v in obj.tolist()]
+        return [jsonable(v) for v in obj.tolist()]
     if isinstance(obj, (bool, np.bool_)):
         return bool(obj)
     if isinstance(obj, (int, np.integer)):
@@ -105,7 +115,7 @@ def _jsonable(obj: Any) -> Any:
 
 
 def _unfloat(d: Mapping[str, Any]) -> dict[str, Any]:
-    """Inverse of the non-finite spelling of :func:`_jsonable`, one level deep."""
+    """Inverse of the non-finite spelling of :func:`jsonable`, one level deep."""
     special = {"inf": math.inf, "-inf": -math.inf, "nan": math.nan}
     return {k: special.get(v, v) if isinstance(v, str) else v for k, v in d.items()}
 
@@ -169,7 +179,7 @@ def encode_header(compressed: CompressedBTF) -> tuple[bytes, int, list[np.ndarra
         "arrays": table,
         "payload_nbytes": payload_len,
     }
-    raw = json.dumps(_jsonable(header), allow_nan=False, separators=(",", ":"),
+    raw = json.dumps(jsonable(header), allow_nan=False, separators=(",", ":"),
                      ensure_ascii=False).encode("utf-8")
     if len(raw) > MAX_HEADER_BYTES:
         raise ValueError(f"the header would be {len(raw)} bytes, more than the format's limit of "
