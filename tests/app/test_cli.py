@@ -1,0 +1,196 @@
+"""The ttbtf command line, end to end in subprocesses, on a tiny cut of the default material."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+#: 8 x 8 texels, 9 views x 9 lights of the built-in material: the whole file stays quick
+TINY = ["--size", "8", "--views", "0:81:10", "--lights", "0:81:10"]
+
+
+def ttbtf(*args: str, env: dict[str, str] | None = None,
+          cwd: Path | None = None) -> subprocess.CompletedProcess[str]:
+    e = dict(os.environ)
+    e["PYTHONPATH"] = str(ROOT) + os.pathsep + e.get("PYTHONPATH", "")
+    e.update(env or {})
+    return subprocess.run([sys.executable, "-m", "ttbtf_app", *args], capture_output=True,
+                          text=True, env=e, cwd=cwd or ROOT, timeout=300)
+
+
+def ok_json(*args: str) -> dict:
+    r = ttbtf(*args, "--json")
+    assert r.returncode == 0, r.stderr
+    lines = r.stdout.strip().splitlines()
+    assert len(lines) == 1, r.stdout          # exactly one JSON object
+    return json.loads(lines[0])
+
+
+def failed(r: subprocess.CompletedProcess[str], code: int, match: str) -> str:
+    assert r.returncode == code, (r.returncode, r.stdout, r.stderr)
+    err = r.stderr.strip()
+    assert "Traceback" not in r.stderr
+    assert len(err.splitlines()) == 1, err
+    assert match in err, err
+    return err
+
+
+KEYS = {"method", "shape", "order", "ranks", "nbytes", "psnr", "relative_error", "seconds"}
+
+
+@pytest.fixture(scope="module")
+def work(tmp_path_factory) -> Path:
+    return tmp_path_factory.mktemp("cli")
+
+
+@pytest.fixture(scope="module")
+def tt_file(work) -> tuple[Path, dict]:
+    out = work / "tiny.ttbtf"
+    obj = ok_json("compress", *TINY, "-o", str(out), "--method", "tt", "--eps", "0.05")
+    return out, obj
+
+
+def test_help_for_every_command():
+    r = ttbtf("--help")
+    assert r.returncode == 0
+    for cmd in ("synth", "info", "compress", "decode", "compare", "bench"):
+        assert cmd in r.stdout
+        h = ttbtf(cmd, "--help")
+        assert h.returncode == 0 and "usage: ttbtf " + cmd in h.stdout
+    assert ttbtf().returncode == 2
+
+
+def test_compress_prints_the_contract(tt_file):
+    out, obj = tt_file
+    assert KEYS <= obj.keys()
+    assert obj["method"] == "tt" and obj["shape"] == [8, 8, 3, 9, 9]
+    assert obj["order"] == "x,y,c,v,l" and len(obj["ranks"]) == 4
+    assert 0 < obj["relative_error"] <= 0.06 and obj["psnr"] > 20
+    assert obj["nbytes"] > 0 and out.is_file() and obj["file_bytes"] == out.stat().st_size
+
+
+def test_compress_tucker_with_ranks_and_auto_order(work):
+    obj = ok_json("compress", *TINY, "-o", str(work / "tk.ttbtf"), "--method", "tucker",
+                  "--ranks", "4,4,3,3,3")
+    assert obj["method"] == "tucker" and obj["ranks"] == [4, 4, 3, 3, 3]
+    obj = ok_json("compress", *TINY, "-o", str(work / "auto.ttbtf"), "--order", "auto")
+    assert obj["settings"]["order_mode"] == "auto" and len(obj["order"].split(",")) == 5
+
+
+def test_info_reads_back_what_compress_wrote(tt_file):
+    out, made = tt_file
+    obj = ok_json("info", str(out))
+    assert KEYS <= obj.keys()
+    for k in ("method", "shape", "order", "ranks", "nbytes", "psnr", "relative_error"):
+        assert obj[k] == made[k], k
+    text = ttbtf("info", str(out))
+    assert text.returncode == 0 and "PSNR" in text.stdout and "x,y,c,v,l" in text.stdout
+
+
+def test_decode_slice_png_and_exr(work, tt_file):
+    import OpenImageIO as oiio
+
+    from ttcore import format as fmt
+
+    out, _ = tt_file
+    png = work / "s.png"
+    obj = ok_json("decode", str(out), "--slice", "2,3", "-o", str(png))
+    assert obj["shape"] == [8, 8, 3]
+    img = oiio.ImageBuf(str(png)).get_pixels(oiio.UINT8)
+    want = np.clip(np.rint(fmt.load(out).image(2, 3)), 0, 255).astype(np.uint8)
+    np.testing.assert_array_equal(img, want)
+    exr = work / "s.exr"
+    r = ttbtf("decode", str(out), "--slice", "2,3", "-o", str(exr))
+    assert r.returncode == 0, r.stderr
+    lin = oiio.ImageBuf(str(exr)).get_pixels(oiio.FLOAT)
+    assert lin.shape == (8, 8, 3) and 0 <= lin.min() and lin.max() <= 1.001
+
+
+def test_decode_texels_csv_and_npy(work, tt_file):
+    from ttcore import format as fmt
+
+    out, _ = tt_file
+    idx = np.array([[0, 0, 0, 0], [7, 6, 8, 8], [3, 4, 1, 2]])
+    src = work / "idx.csv"
+    src.write_text("x,y,v,l\n" + "\n".join(",".join(map(str, r)) for r in idx) + "\n")
+    want = fmt.load(out).texels(idx)
+    dst = work / "t.csv"
+    obj = ok_json("decode", str(out), "--texels", str(src), "-o", str(dst))
+    assert obj["count"] == 3
+    with open(dst, newline="") as fh:
+        rows = list(csv.reader(fh))
+    assert rows[0] == ["r", "g", "b"]
+    np.testing.assert_allclose(np.array(rows[1:], float), want, rtol=1e-5)
+    npy = work / "t.npy"
+    assert ttbtf("decode", str(out), "--texels", str(src), "-o", str(npy)).returncode == 0
+    np.testing.assert_array_equal(np.load(npy, allow_pickle=False), want)
+
+
+def test_compare_prints_the_papers_rows():
+    obj = ok_json("compare", *TINY, "--tucker-ranks", "4,4,3,3,3")
+    names = [r["algorithm"] for r in obj["rows"]]
+    assert names == ["N-SVD", "TT (1)", "TT (2)"]
+    nsvd, tt1, tt2 = obj["rows"]
+    assert tt1["psnr"] >= nsvd["psnr"] and tt2["nbytes"] <= nsvd["nbytes"]
+    r = ttbtf("compare", *TINY, "--tucker-ranks", "4,4,3,3,3")
+    assert r.returncode == 0 and "TT (1)" in r.stdout and "PSNR (dB)" in r.stdout
+
+
+def test_bench_quick():
+    obj = ok_json("bench", *TINY)
+    assert obj["suite"] == "quick" and [r["algorithm"] for r in obj["rows"]] == ["TT", "Tucker"]
+    assert obj["ratios"]["t_random_tucker_over_tt"] > 0
+
+
+def test_synth_lists_and_writes(work):
+    names = ok_json("synth", "--list")["materials"]
+    assert len(names) >= 6
+    out = work / "m.zip"
+    obj = ok_json("synth", names[0], "--size", "8", "-o", str(out))
+    assert out.is_file() and obj["shape"][:2] == [8, 8]
+    # what synth wrote is an INPUT for the other commands
+    c = ok_json("compress", str(out), "--views", "0:81:20", "--lights", "0:81:20", "-o",
+                str(work / "from_zip.ttbtf"))
+    assert c["shape"] == [8, 8, 3, 5, 5]
+
+
+# ---- failures --------------------------------------------------------------------------
+
+
+def test_bad_usage_and_bad_input_exit_2(work, tt_file):
+    out, _ = tt_file
+    failed(ttbtf("info", str(work / "missing.ttbtf")), 2, "no such file")
+    junk = work / "junk.ttbtf"
+    junk.write_bytes(b"PK\x03\x04 not ours")
+    failed(ttbtf("info", str(junk)), 2, "not a .ttbtf file")
+    failed(ttbtf("compress", *TINY, "--eps", "1.5", "-o", str(work / "e.ttbtf")), 2, "eps")
+    failed(ttbtf("compress", *TINY, "--eps", "x"), 2, "invalid float")
+    failed(ttbtf("compress", "no-such-material", "-o", str(work / "n.ttbtf")), 2,
+           "neither an existing file")
+    failed(ttbtf("frobnicate"), 2, "invalid choice")
+    bad_png = work / "oob.png"
+    failed(ttbtf("decode", str(out), "--slice", "99,0", "-o", str(bad_png)), 2, "out of range")
+    failed(ttbtf("decode", str(out), "--slice", "1,1", "-o", str(work / "no" / "x.png")), 2,
+           "does not exist")
+    idx = work / "bad.csv"
+    idx.write_text("1,2,3\n")
+    failed(ttbtf("decode", str(out), "--texels", str(idx), "-o", str(work / "b.csv")), 2,
+           "line 1")
+    assert not bad_png.exists() and not (work / "b.csv").exists()
+    assert not (work / "e.ttbtf").exists()
+
+
+def test_other_failures_exit_1_and_write_nothing(work):
+    dst = work / "mem.ttbtf"
+    r = ttbtf("compress", *TINY, "-o", str(dst), env={"TTBTF_MAX_BYTES": "1000"})
+    failed(r, 1, "InsufficientMemoryError")
+    assert not dst.exists()
+    assert not [p for p in work.iterdir() if p.name.startswith(".")]   # no temp files left
