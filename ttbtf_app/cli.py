@@ -22,6 +22,7 @@ from typing import Any, NoReturn
 import numpy as np
 
 import ttcore
+from ttcore.progress import scaled
 
 log = logging.getLogger("ttbtf")
 
@@ -168,13 +169,22 @@ def open_input(args: argparse.Namespace, progress: Any = None) -> ttcore.btf.BTF
     if size is not None and size < 1:
         raise UsageError(f"--size must be >= 1, got {size}")
     kwargs = {} if size is None else {"size": size}
-    if spec is None:
-        btf = tb.default(**kwargs)
-    elif os.path.exists(spec):
+    x, y = _crop(getattr(args, "crop", None))
+    views = _selection(getattr(args, "views", None), "--views")
+    lights = _selection(getattr(args, "lights", None), "--lights")
+    step = getattr(args, "step", 1)
+    if step < 1:
+        raise UsageError(f"--step must be >= 1, got {step}")
+    if spec is not None and os.path.exists(spec):
         if size is not None:
             raise UsageError("--size applies to built-in materials; use --crop or --step "
                              "for a file")
-        btf = tb.load(spec)
+        # the reader reads only the cropped texels
+        btf = tb.load(spec, crop=None if x is None else (x, y), step=step, progress=progress)
+        x = y = None
+        step = 1
+    elif spec is None:
+        btf = tb.default(progress=progress, **kwargs)
     else:
         name = spec.split(":", 1)[1] if spec.startswith("synthetic:") else spec
         names = tb.materials()
@@ -182,12 +192,6 @@ def open_input(args: argparse.Namespace, progress: Any = None) -> ttcore.btf.BTF
             raise UsageError(f"{spec!r} is neither an existing file or folder nor a built-in "
                              f"material ({', '.join(names)})")
         btf = tb.synthetic(name, progress=progress, **kwargs)
-    x, y = _crop(getattr(args, "crop", None))
-    views = _selection(getattr(args, "views", None), "--views")
-    lights = _selection(getattr(args, "lights", None), "--lights")
-    step = getattr(args, "step", 1)
-    if step < 1:
-        raise UsageError(f"--step must be >= 1, got {step}")
     if any(s is not None for s in (x, y, views, lights)) or step != 1:
         for sel, n, what in ((views, btf.shape[3], "--views"), (lights, btf.shape[4],
                                                                    "--lights")):
@@ -213,11 +217,14 @@ def cmd_synth(args: argparse.Namespace) -> int:
     if args.name not in names:
         raise UsageError(f"unknown material {args.name!r}; choose one of {', '.join(names)}")
     kwargs = {} if args.size is None else {"size": args.size}
+    out = Path(args.output)
+    if not out.parent.is_dir():
+        raise UsageError(f"output folder {out.parent} does not exist")
     t0 = time.perf_counter()
     with _progress(args) as bar:
-        btf = tb.synthetic(args.name, progress=bar, **kwargs)
-        out = Path(args.output)
-        tb.save(btf, out, progress=bar)
+        btf = tb.synthetic(args.name, progress=scaled(bar, 0.0, 0.5), **kwargs)
+        tb.save_ubo2003(btf, out, format=args.format,
+                        progress=scaled(bar, 0.5, 1.0))
     obj = {"output": str(out), "name": btf.name, "shape": list(btf.shape),
            "encoding": btf.encoding, "seconds": time.perf_counter() - t0}
     _emit(args, obj, lambda: f"wrote {out}: {btf.name} {_shape(btf.shape)}")
@@ -575,11 +582,16 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=Parser)
 
     p = sub.add_parser("synth", parents=[common], help="write a built-in synthetic material",
-                       description="Generate a built-in synthetic material and write it as a "
-                       "UBO2003-style zip of images (readable as INPUT by the other commands).")
+                       description="Generate a built-in synthetic material and write it in the "
+                       "UBO2003 layout: OUT.zip (a zip of images) or a new folder. The result "
+                       "is an INPUT for the other commands.")
     p.add_argument("name", nargs="?", metavar="NAME", help="material name (see --list)")
-    p.add_argument("-o", "--output", metavar="OUT.zip", help="where to write it")
+    p.add_argument("-o", "--output", metavar="OUT.zip", help="where to write it (.zip or a "
+                   "folder)")
     p.add_argument("--size", type=int, metavar="N", help="texels a side (default 256)")
+    p.add_argument("--format", choices=("png", "jpg"), default="png",
+                   help="image format in the archive: png (lossless, default) or jpg (as "
+                   "UBO2003 ships)")
     p.add_argument("--list", action="store_true", help="list the material names and exit")
     p.set_defaults(func=cmd_synth)
 

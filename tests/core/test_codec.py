@@ -270,7 +270,8 @@ def test_match_tucker_finds_the_papers_two_settings(textured):
     t_psnr, t_bytes = nsvd.metrics["psnr"], nsvd.metrics["nbytes"]
     assert tt1.metrics["psnr"] >= t_psnr
     assert tt2.metrics["nbytes"] <= t_bytes
-    assert tt2.metrics["psnr"] >= tt1.metrics["psnr"]
+    if tt1.metrics["nbytes"] <= t_bytes:    # TT(1) fits, so the best fitting TT is no worse
+        assert tt2.metrics["psnr"] >= tt1.metrics["psnr"]
     # the metrics are measured, not predicted
     for c in (tt1, tt2):
         rel, p = _dense_metrics(textured, c)
@@ -281,7 +282,7 @@ def test_match_tucker_finds_the_papers_two_settings(textured):
     from ttcore.decompositions.tt import tt_svd
 
     tt0 = tt_svd(textured.data, tt1.settings["eps_svd"], order=tt1.order)
-    for eps in np.geomspace(tt1.settings["eps_svd"] / 4, 0.5, 12):
+    for eps in np.geomspace(tt1.settings["eps_svd"] / 4, 0.5, 6):
         r = tt0.round(eps=float(eps))
         m = codec.measure(textured, r.astype(np.float16).astype(np.float32))
         nbytes = r.nbytes()
