@@ -347,6 +347,7 @@ def write_image(path: Path, img: np.ndarray, encoding: str, peak: float) -> None
     with atomic_path(path) as tmp:
         out = oiio.ImageOutput.create(str(path))
         if out is None:
+            oiio.geterror()                 # clear OpenImageIO's pending message
             raise UsageError(f"cannot write {path.name}: OpenImageIO knows no writer for "
                              f"'{suffix}' (use .png, .exr, .tif, .jpg)")
         spec = oiio.ImageSpec(pixels.shape[1], pixels.shape[0], pixels.shape[2], fmt)
@@ -416,6 +417,9 @@ def cmd_decode(args: argparse.Namespace) -> int:
                "shape": list(img.shape), "seconds": time.perf_counter() - t0}
         text = f"wrote {out}: view {v}, light {l}, {img.shape[1]} x {img.shape[0]} pixels"
     else:
+        suffix = out.suffix.lower()
+        if suffix not in (".csv", ".npy"):
+            raise UsageError(f"--texels writes .csv or .npy, not {out.name!r}")
         idx = read_texel_indices(Path(args.texels))
         x, y, _, nv, nl = c.shape
         for k, (name, n) in enumerate((("x", x), ("y", y), ("v", nv), ("l", nl))):
@@ -425,19 +429,16 @@ def cmd_decode(args: argparse.Namespace) -> int:
                 raise UsageError(f"texel row {row + 1}: {name} = {int(idx[row, k])} is out of "
                                  f"range 0..{n - 1}")
         vals = c.texels(idx)
-        suffix = out.suffix.lower()
         if suffix == ".npy":
             with atomic_open(out, "wb") as fh:
                 np.save(fh, vals.astype(np.float32), allow_pickle=False)
-        elif suffix == ".csv":
+        else:
             names = ["r", "g", "b"] if vals.shape[1] == 3 else [f"c{k}" for k in
                                                                  range(vals.shape[1])]
             with atomic_open(out, "w") as fh:
                 w = csv.writer(fh, lineterminator="\n")
                 w.writerow(names)
                 w.writerows([[f"{v:.6g}" for v in row] for row in vals.tolist()])
-        else:
-            raise UsageError(f"--texels writes .csv or .npy, not {out.name!r}")
         obj = {"output": str(out), "kind": "texels", "count": int(vals.shape[0]),
                "seconds": time.perf_counter() - t0}
         text = f"wrote {out}: {vals.shape[0]} texels x {vals.shape[1]} colours"

@@ -21,6 +21,8 @@ def ttbtf(*args: str, env: dict[str, str] | None = None,
           cwd: Path | None = None) -> subprocess.CompletedProcess[str]:
     e = dict(os.environ)
     e["PYTHONPATH"] = str(ROOT) + os.pathsep + e.get("PYTHONPATH", "")
+    # tiny arrays: a multi-threaded BLAS only spins on a busy 2-core machine
+    e.setdefault("OPENBLAS_NUM_THREADS", "1")
     e.update(env or {})
     return subprocess.run([sys.executable, "-m", "ttbtf_app", *args], capture_output=True,
                           text=True, env=e, cwd=cwd or ROOT, timeout=300)
@@ -58,14 +60,24 @@ def tt_file(work) -> tuple[Path, dict]:
     return out, obj
 
 
-def test_help_for_every_command():
+def in_process(capsys, *args: str) -> tuple[int, str, str]:
+    """Run ``ttbtf`` in this process (for the many cheap checks; exit codes come from main())."""
+    from ttbtf_app.cli import main
+
+    code = main(list(args))
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def test_help_for_every_command(capsys):
     r = ttbtf("--help")
     assert r.returncode == 0
     for cmd in ("synth", "info", "compress", "decode", "compare", "bench"):
         assert cmd in r.stdout
-        h = ttbtf(cmd, "--help")
-        assert h.returncode == 0 and "usage: ttbtf " + cmd in h.stdout
-    assert ttbtf().returncode == 2
+        code, out, _ = in_process(capsys, cmd, "--help")
+        assert code == 0 and "usage: ttbtf " + cmd in out
+    code, _, err = in_process(capsys)
+    assert code == 2 and "COMMAND" in err
 
 
 def test_compress_prints_the_contract(tt_file):
@@ -165,27 +177,46 @@ def test_synth_lists_and_writes(work):
 # ---- failures --------------------------------------------------------------------------
 
 
-def test_bad_usage_and_bad_input_exit_2(work, tt_file):
+def test_bad_usage_and_bad_input_exit_2(work, tt_file, capsys):
     out, _ = tt_file
+    # in a subprocess: the exit code and stderr as a script sees them
     failed(ttbtf("info", str(work / "missing.ttbtf")), 2, "no such file")
+    failed(ttbtf("compress", *TINY, "--eps", "x"), 2, "invalid float")
+    # the rest through main() in this process: same code path, no interpreter start-up
     junk = work / "junk.ttbtf"
     junk.write_bytes(b"PK\x03\x04 not ours")
-    failed(ttbtf("info", str(junk)), 2, "not a .ttbtf file")
-    failed(ttbtf("compress", *TINY, "--eps", "1.5", "-o", str(work / "e.ttbtf")), 2, "eps")
-    failed(ttbtf("compress", *TINY, "--eps", "x"), 2, "invalid float")
-    failed(ttbtf("compress", "no-such-material", "-o", str(work / "n.ttbtf")), 2,
-           "neither an existing file")
-    failed(ttbtf("frobnicate"), 2, "invalid choice")
-    bad_png = work / "oob.png"
-    failed(ttbtf("decode", str(out), "--slice", "99,0", "-o", str(bad_png)), 2, "out of range")
-    failed(ttbtf("decode", str(out), "--slice", "1,1", "-o", str(work / "no" / "x.png")), 2,
-           "does not exist")
     idx = work / "bad.csv"
     idx.write_text("1,2,3\n")
-    failed(ttbtf("decode", str(out), "--texels", str(idx), "-o", str(work / "b.csv")), 2,
-           "line 1")
-    assert not bad_png.exists() and not (work / "b.csv").exists()
-    assert not (work / "e.ttbtf").exists()
+    bad_png = work / "oob.png"
+    cases = [
+        (("info", str(junk)), "not a .ttbtf file"),
+        (("compress", *TINY, "--eps", "1.5", "-o", str(work / "e.ttbtf")), "eps"),
+        (("compress", "no-such-material", "-o", str(work / "n.ttbtf")), "neither an existing"),
+        (("compress", *TINY), "needs -o"),
+        (("compress", *TINY, "--method", "tucker", "--ranks", "4,4", "-o",
+          str(work / "r.ttbtf")), "R,R,3,r,r"),
+        (("compress", *TINY, "--views", "0,99", "-o", str(work / "v.ttbtf")), "0..80"),
+        (("frobnicate",), "invalid choice"),
+        (("decode", str(out), "--slice", "99,0", "-o", str(bad_png)), "out of range"),
+        (("decode", str(out), "--slice", "1", "-o", str(bad_png)), "2 comma-separated"),
+        (("decode", str(out), "-o", str(bad_png)), "exactly one of"),
+        (("decode", str(out), "--slice", "1,1", "-o", str(work / "no" / "x.png")),
+         "does not exist"),
+        (("decode", str(out), "--slice", "1,1", "-o", str(work / "x.unknownext")),
+         "no writer"),
+        (("decode", str(out), "--texels", str(idx), "-o", str(work / "b.csv")), "line 1"),
+        (("decode", str(out), "--texels", str(idx), "-o", str(work / "b.txt")), ".csv or .npy"),
+        (("synth", "no-such", "-o", str(work / "s.zip")), "unknown material"),
+        (("compare", *TINY, "--tucker-ranks", "4,4,3"), "5 comma-separated"),
+        (("bench", "nosuch"), "invalid choice"),
+    ]
+    for args, match in cases:
+        code, _, err = in_process(capsys, *args)
+        assert code == 2, (args, err)
+        assert len(err.strip().splitlines()) == 1 and match in err, (args, err)
+    written = {p.name for p in work.iterdir()}
+    assert not written & {"oob.png", "b.csv", "e.ttbtf", "n.ttbtf", "r.ttbtf", "v.ttbtf",
+                          "x.unknownext", "s.zip"}
 
 
 def test_other_failures_exit_1_and_write_nothing(work):
