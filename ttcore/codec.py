@@ -26,6 +26,8 @@ from ._validate import check_eps, check_indices, check_order
 from .btf.dataset import AXES, BTF
 from .btf.directions import Directions
 from .decompositions.base import Decomposition
+from .decompositions.tt import tt_svd
+from .decompositions.tucker import tucker
 from .metrics import _sq_diff, _sq_norm
 from .progress import ProgressCallback, report, scaled
 
@@ -328,8 +330,6 @@ def auto_order(btf: BTF, eps: float = DEFAULT_EPS,
         The best order and one record per candidate (order, parameters,
         ranks, seconds).
     """
-    from .decompositions.tt import tt_svd
-
     eps = check_eps(eps)
     cands = [check_order(c, 5) for c in (candidates or candidate_orders())]
     small = _downsample(btf, spatial, directions)
@@ -570,16 +570,12 @@ def compress(btf: BTF, method: Method = "tt", eps: float | None = None,
     sub = scaled(progress, *work)
     t0 = time.perf_counter()
     if method == "tt":
-        from .decompositions.tt import tt_svd
-
         if ranks is not None and not isinstance(ranks, (int, np.integer)):
             raise ValueError(f"TT ranks are one rank cap (an int), got {ranks!r}")
         settings.update(ranks=None if ranks is None else int(ranks), budget=budget)
         dec = tt_svd(btf.data, 0.0 if eps is None else eps, order=parsed,
                      max_rank=None if ranks is None else int(ranks), progress=sub, budget=budget)
     else:
-        from .decompositions.tucker import tucker
-
         rk = None if ranks is None else ([int(ranks)] * 5 if isinstance(ranks, (int, np.integer))
                                          else [int(r) for r in ranks])
         settings.update(ranks=rk, iters=int(iters))
@@ -645,8 +641,6 @@ def match_tucker(btf: BTF, tucker_result: CompressedBTF,
         rounding eps, the TT-SVD's eps, search steps) and ``metrics`` carry
         ``t_decompose_s`` (TT-SVD plus rounding) and ``t_search_s``.
     """
-    from .decompositions.tt import tt_svd
-
     t_start = time.perf_counter()
     btf = _check_btf(btf)
     storage = _check_storage(storage)
