@@ -209,27 +209,54 @@ class CompressedBTF:
             return np.zeros((0, c), dtype=np.float32)
         return np.asarray(self.decoder.fibers(idx, axis=2), dtype=np.float32)
 
-    def to_btf(self, dtype: DTypeLike | None = None, max_bytes: int | None = None) -> BTF:
-        """Decode the whole BTF (memory permitting).
+    def to_btf(self, x: slice | None = None, y: slice | None = None,
+               dtype: DTypeLike | None = None,
+               progress: ProgressCallback | None = None) -> BTF:
+        """Decode the BTF (or a texel window of it), one x column at a time.
 
         Parameters
         ----------
+        x, y
+            Slices of the texel axes (default: all).
         dtype
-            Result dtype; default uint8 (rounded, clipped) for ``"srgb8"`` data,
-            float32 otherwise.
-        max_bytes
-            Refuse a result larger than this (default: what memory allows).
+            Result dtype; default uint8 (rounded, clipped to 0..255) for
+            ``"srgb8"`` data, float32 otherwise.
+        progress
+            ``progress(fraction, message)``; may cancel.
+
+        Raises
+        ------
+        InsufficientMemoryError
+            If the result would not fit in memory.
         """
-        full = self.decoder.full(max_bytes)
+        from ._validate import check_memory
+
+        nx, ny, nc, nv, nl = self.shape
+        xs = range(nx)[x if x is not None else slice(None)]
+        ys = range(ny)[y if y is not None else slice(None)]
+        if len(xs) == 0 or len(ys) == 0:
+            raise ValueError(f"the window x={x}, y={y} selects no texels of {nx} x {ny}")
         if dtype is None:
             dtype = np.uint8 if self.encoding == "srgb8" else np.float32
-        if np.dtype(dtype) == np.uint8:
-            full = np.clip(np.rint(full), 0, 255).astype(np.uint8)
-        else:
-            full = full.astype(dtype, copy=False)
+        dt = np.dtype(dtype)
+        check_memory(len(xs) * len(ys) * nc * nv * nl * dt.itemsize,
+                     f"decoding {self.name} to a dense BTF")
+        out = np.empty((len(xs), len(ys), nc, nv, nl), dtype=dt)
+        ysel = slice(ys.start, ys.stop, ys.step) if len(ys) < ny else slice(None)
+        for i, xi in enumerate(xs):
+            if i % 4 == 0:
+                report(progress, i / len(xs), f"decoding {self.name}")
+            col = np.asarray(self.decoder.slice({0: xi}))[ysel]
+            if dt == np.uint8:
+                col = np.clip(np.rint(col), 0, 255)
+            out[i] = col
+        report(progress, 1.0, f"decoded {self.name}")
         prov = dict(self.provenance)
-        prov["decoded_from"] = {"method": self.method, "ranks": list(self.ranks)}
-        return BTF(full, self.views, self.lights, self.encoding, self.name, prov)  # type: ignore[arg-type]
+        prov["decoded_from"] = {"method": self.method, "ranks": list(self.ranks),
+                                "x": [xs.start, xs.stop, xs.step],
+                                "y": [ys.start, ys.stop, ys.step]}
+        return BTF(out, self.views, self.lights, self.encoding, self.name,  # type: ignore[arg-type]
+                   prov)
 
     def save(self, path: Any, progress: ProgressCallback | None = None) -> Any:
         """Write to a ``.ttbtf`` file (see :func:`ttcore.format.save`)."""

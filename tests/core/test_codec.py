@@ -299,3 +299,17 @@ def test_match_tucker_checks_its_input(textured, btf):
     tt = codec.compress(textured, "tt", eps=0.1)
     with pytest.raises(ValueError, match="tucker"):
         codec.match_tucker(textured, tt)
+
+
+def test_a_ttbtf_file_opens_as_a_btf(tmp_path, btf):
+    from ttcore.btf import load
+
+    c = codec.compress(btf, "tt", eps=0.05)
+    path = c.save(tmp_path / "c.ttbtf")
+    whole = load(path)
+    assert whole.shape == btf.shape and whole.data.dtype == np.uint8
+    want = np.clip(np.rint(c.decoder.full()), 0, 255).astype(np.uint8)
+    np.testing.assert_array_equal(whole.data, want)
+    assert whole.views == btf.views and whole.name == btf.name
+    part = load(path, crop=(2, 1, 4, 5), step=2)
+    np.testing.assert_array_equal(part.data, want[2:6:2, 1:6:2])

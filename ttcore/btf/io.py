@@ -18,7 +18,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from ..progress import ProgressCallback
-from ._stack import Crop
+from ._stack import Crop, make_region
 from .dataset import BTF
 from .errors import BTFFormatError
 from .imagestack import find_manifest, read_imagestack
@@ -32,11 +32,19 @@ Loader = Callable[[Path, Crop, "int | Sequence[int] | None", "ProgressCallback |
 
 def _load_ttbtf(path: Path, crop: Crop, step: int | Sequence[int] | None,
                 progress: ProgressCallback | None) -> BTF:
-    # Hook: decoding a compressed .ttbtf file back into a full BTF belongs to
-    # ttcore.format / ttcore.codec; replace this entry when that lands.
-    raise BTFFormatError(path, "opening a compressed .ttbtf file as a full BTF is not "
-                               "supported yet", hint="use ttcore.format.load(path) to get "
-                                                     "the compressed BTF")
+    """A compressed .ttbtf file decoded to a dense BTF (only the cropped texels)."""
+    from ..format import FormatError
+    from ..format import load as load_compressed  # ttcore.format builds on this package
+
+    try:
+        compressed = load_compressed(path)
+    except FormatError as exc:
+        raise BTFFormatError(path, str(exc).removeprefix(f"{path}: "),
+                             hint="is it a file written by 'ttbtf compress'?") from None
+    nx, ny = compressed.shape[:2]
+    r = make_region(crop, step, nx, ny)
+    return compressed.to_btf(x=slice(r.x0, r.x1, r.sx), y=slice(r.y0, r.y1, r.sy),
+                             progress=progress)
 
 
 #: File suffix (lower case) -> loader, consulted before the built-in readers.
