@@ -471,14 +471,13 @@ def table_text(rows: Sequence[dict[str, Any]]) -> str:
 def cmd_compare(args: argparse.Namespace) -> int:
     from ttcore import codec
 
-    if args.tucker_ranks is not None and args.tucker_eps is not None:
-        raise UsageError("give --tucker-ranks or --tucker-eps, not both")
     ranks = None if args.tucker_ranks is None else _ints(args.tucker_ranks, "--tucker-ranks", 5)
-    eps = args.tucker_eps if ranks is not None or args.tucker_eps is not None else \
-        codec.DEFAULT_EPS
+    eps = args.tucker_eps
     t0 = time.perf_counter()
     with _progress(args) as bar:
         btf = open_input(args, bar)
+        if ranks is None and eps is None:
+            ranks = codec.tucker_ranks_for_psnr(btf, args.tucker_psnr, progress=bar)
         nsvd = codec.compress(btf, "tucker", eps=eps, ranks=ranks, progress=bar)
         tt1, tt2 = codec.match_tucker(btf, nsvd, progress=bar, order=args.order)
     rows = [_row("N-SVD", nsvd), _row("TT (1)", tt1), _row("TT (2)", tt2)]
@@ -640,8 +639,11 @@ def build_parser() -> argparse.ArgumentParser:
                        "paper's Table 1.", epilog=EPILOG_INPUT)
     _add_input(p)
     g = p.add_mutually_exclusive_group()
+    g.add_argument("--tucker-psnr", type=float, default=30.0, metavar="DB",
+                   help="Tucker ranks of the paper's shape (R,R,3,r,r) for at least this "
+                   "PSNR (default 30 dB, as the paper's rows)")
     g.add_argument("--tucker-eps", type=float, metavar="E",
-                   help="Tucker tolerance (default 0.05)")
+                   help="Tucker tolerance instead (ranks chosen by truncated HOSVD)")
     g.add_argument("--tucker-ranks", metavar="R,R,3,r,r", help="Tucker ranks instead")
     p.add_argument("--order", metavar="x,y,c,v,l|auto", help="TT mode order (default x,y,c,v,l)")
     p.set_defaults(func=cmd_compare)

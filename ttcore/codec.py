@@ -41,6 +41,7 @@ __all__ = [
     "match_tucker",
     "measure",
     "parse_order",
+    "tucker_ranks_for_psnr",
 ]
 
 log = logging.getLogger(__name__)
@@ -441,29 +442,34 @@ def _random_texels(shape: Sequence[int], n: int, seed: int) -> np.ndarray:
 
 
 def time_random_access(decoder: Decomposition, n: int = N_RANDOM, repeats: int = 3,
-                       seed: int = 2016) -> dict[str, float]:
+                       seed: int = 2016, budget_s: float = 1.0) -> dict[str, float]:
     """Time decoding ``n`` random texels with all colours (the paper's T_R).
 
     Returns
     -------
     dict
         ``t_random_ms``: ms per texel when the ``n`` texels are decoded in one
-        batch (median of ``repeats``); ``t_random_single_ms``: ms per texel
-        when texels are decoded one call at a time (mean over up to 100).
+        batch (median of up to ``repeats``, fewer once ``budget_s`` is spent);
+        ``t_random_single_ms``: ms per texel when texels are decoded one call
+        at a time (mean over up to 100, or as many as fit in ``budget_s``).
     """
     shape = decoder.shape
     idx = _random_texels(shape, n, seed)
     decoder.fibers(_random_texels(shape, 16, seed + 1), axis=2)  # warm caches and code paths
-    batch = []
+    batch: list[float] = []
     for _ in range(repeats):
         t0 = time.perf_counter()
         decoder.fibers(idx, axis=2)
         batch.append(time.perf_counter() - t0)
-    ones = idx[: min(n, 100)]
-    t0 = time.perf_counter()
-    for row in ones:
+        if sum(batch) > budget_s:
+            break
+    done, t0 = 0, time.perf_counter()
+    for row in idx[: min(n, 100)]:
         decoder.fibers(row[None, :], axis=2)
-    single = (time.perf_counter() - t0) / len(ones)
+        done += 1
+        if time.perf_counter() - t0 > budget_s:
+            break
+    single = (time.perf_counter() - t0) / done
     return {"t_random_ms": 1e3 * float(np.median(batch)) / n, "t_random_single_ms": 1e3 * single}
 
 
@@ -613,15 +619,37 @@ def compress(btf: BTF, method: Method = "tt", eps: float | None = None,
                    scaled(progress, work[1], 1.0))
 
 
+def tucker_ranks_for_psnr(btf: BTF, psnr: float = 30.0, refine: bool = False,
+                          progress: ProgressCallback | None = None) -> tuple[int, ...]:
+    """Tucker ranks of the paper's shape ``(R, R, 3, r, r)`` reaching about ``psnr`` dB.
+
+    The PSNR is turned into a relative error with the input's norm, then
+    :func:`ttcore.decompositions.tucker.paper_ranks` picks the ranks (with
+    ``refine=False`` the guaranteed end of its bracket: PSNR at least ``psnr``).
+    """
+    from .decompositions.tucker import paper_ranks
+
+    norm = math.sqrt(_sq_norm(np.ascontiguousarray(btf.data)))
+    size = btf.data.size
+    rel = btf.peak / 10 ** (psnr / 20) * math.sqrt(size) / max(norm, 1e-300)
+    if not 0 < rel < 1:
+        raise ValueError(f"a PSNR of {psnr} dB is out of reach for this BTF (relative error "
+                         f"{rel:.3g}); choose a PSNR between "
+                         f"{20 * math.log10(btf.peak * math.sqrt(size) / norm):.1f} dB and "
+                         "infinity")
+    return tuple(int(r) for r in paper_ranks(btf.shape, target_error=rel, array=btf.data,
+                                             refine=refine, progress=progress))
+
+
 # ---- TT(1) and TT(2) against a Tucker result ------------------------------------------
 
 
 def _bisect_eps(good: float, bad: float, pred: Callable[[float], bool], steps: int,
-                floor: float) -> float:
-    """Geometric bisection keeping ``pred(good)`` true and ``pred(bad)`` false; returns ``good``.
+                floor: float) -> tuple[float, float]:
+    """Geometric bisection keeping ``pred(good)`` true and ``pred(bad)`` false.
 
     ``good`` or ``bad`` may be 0 (the untruncated TT); ``floor`` stands in for
-    0 in the geometric mean.
+    0 in the geometric mean. Returns the final ``(good, bad)`` bracket.
     """
     for _ in range(steps):
         mid = math.sqrt(max(good, floor) * max(bad, floor))
@@ -629,7 +657,7 @@ def _bisect_eps(good: float, bad: float, pred: Callable[[float], bool], steps: i
             good = mid
         else:
             bad = mid
-    return good
+    return good, bad
 
 
 def match_tucker(btf: BTF, tucker_result: CompressedBTF,
@@ -687,61 +715,72 @@ def match_tucker(btf: BTF, tucker_result: CompressedBTF,
         parsed, _ = auto_order(btf, target_err, progress=scaled(progress, 0.0, 0.05))
 
     # one TT-SVD, tight enough to be larger than the Tucker result
-    eps0 = target_err / 4
+    eps0 = target_err / 2
     t0 = time.perf_counter()
     while True:
         report(progress, 0.05, f"TT-SVD at eps {eps0:.3g}")
         tt0 = tt_svd(btf.data, eps0, order=parsed, progress=scaled(progress, 0.05, 0.4))
         if tt0.nbytes(storage) > budget_bytes or eps0 < 1e-4:
             break
-        eps0 /= 4
+        eps0 /= 2
     t_svd = time.perf_counter() - t0
+    e0 = float(tt0.error) if tt0.error is not None else eps0
+    cast = np.float16 if storage == "float16" else np.float32
 
-    # rounding, memoised by eps; error measurement memoised by ranks
-    rounded: dict[float, tuple[Any, float]] = {}
-    measured: dict[tuple[int, ...], dict[str, float]] = {}
+    # Roundings, memoised by eps (relative to ||tt0||). Each starts from the computed
+    # rounding with the next smaller eps (far cheaper than from tt0), asking only for the
+    # remaining part of the tolerance; ``drift`` tracks the estimated distance to tt0.
+    rounded: dict[float, tuple[Any, float, float]] = {0.0: (tt0, 0.0, 0.0)}
+    measured: dict[float, dict[str, float]] = {}
 
-    def rounding(eps: float) -> tuple[Any, float]:
+    def rounding(eps: float) -> tuple[Any, float, float]:
         if eps not in rounded:
+            src_eps = max(e for e in rounded if e < eps)
+            src, t_src, d_src = rounded[src_eps]
             t = time.perf_counter()
-            r = tt0 if eps == 0 else tt0.round(eps=eps)
-            rounded[eps] = (r, time.perf_counter() - t)
+            r = src.round(eps=math.sqrt(max(0.0, eps * eps - d_src * d_src)))
+            drift = math.hypot(d_src, float(getattr(r, "rounding_error", 0.0) or 0.0))
+            rounded[eps] = (r, t_src + time.perf_counter() - t, drift)
         return rounded[eps]
 
-    def fits(eps: float) -> bool:
-        return rounding(eps)[0].nbytes(storage) <= budget_bytes
+    def nbytes(eps: float) -> int:
+        return int(rounding(eps)[0].nbytes(storage))
+
+    def predicted(eps: float) -> float:
+        return math.hypot(e0, rounding(eps)[2])
 
     def errors(eps: float) -> dict[str, float]:
-        r = rounding(eps)[0]
-        key = tuple(int(k) for k in r.ranks)
-        if key not in measured:
-            report(progress, 0.4 + 0.4 * min(1.0, len(measured) / (steps + 2)),
-                   f"measuring TT ranks {key}")
-            stored = r.astype(np.float16 if storage == "float16" else np.float32)
-            measured[key] = measure(btf, stored.astype(np.float32), parsed)
-        return measured[key]
+        if eps not in measured:
+            r = rounding(eps)[0]
+            report(progress, 0.6 + 0.2 * min(1.0, len(measured) / 6),
+                   f"measuring TT ranks {tuple(int(k) for k in r.ranks)}")
+            measured[eps] = measure(btf, r.astype(cast).astype(np.float32), parsed)
+        return measured[eps]
 
     def accurate(eps: float) -> bool:
         return errors(eps)["relative_error"] <= target_err
 
-    # TT(2): the smallest rounding eps whose TT fits in the Tucker size
+    floor = eps0 / 10
+    # TT(2): the smallest rounding eps whose TT fits in the Tucker size (sizes are exact)
+    report(progress, 0.4, "searching TT(2): best PSNR at the Tucker size")
     hi = max(2 * target_err, eps0)
-    while not fits(hi) and hi < 0.5:
+    while nbytes(hi) > budget_bytes and hi < 0.5:
         hi *= 2
-    eps2 = _bisect_eps(hi, 0.0, fits, steps, eps0 / 10)
-    # TT(1): the largest rounding eps whose TT is as accurate as Tucker; then the smallest such
-    hi = 2 * target_err
-    while accurate(hi) and hi < 0.5:
-        hi *= 2
-    _bisect_eps(0.0, hi, accurate, steps, eps0 / 10)
-    ok = [e for e in rounded if tuple(int(k) for k in rounded[e][0].ranks) in measured
-          and accurate(e)] or [0.0]
-    eps1 = min(ok, key=lambda e: (rounding(e)[0].nbytes(storage), -e))
+    eps2, _ = _bisect_eps(hi, 0.0, lambda e: nbytes(e) <= budget_bytes, steps, floor)
+    # TT(1): bisect on the predicted error (cheap), then confirm with measured errors
+    report(progress, 0.5, "searching TT(1): smallest TT at the Tucker PSNR")
+    good, bad = _bisect_eps(0.0, 2 * target_err, lambda e: predicted(e) <= target_err, steps,
+                            floor)
+    if not accurate(good):                     # the prediction was optimistic: step down
+        good, bad = 0.0, good
+    good, bad = _bisect_eps(good, bad, accurate, 3, floor)
+    ok = [e for e in measured if accurate(e)] or [0.0]
+    eps1 = min(ok, key=lambda e: (nbytes(e), -e))
     t_search = time.perf_counter() - t_start
 
     out = []
     for label, eps, lo_hi in (("tt1", eps1, (0.8, 0.9)), ("tt2", eps2, (0.9, 1.0))):
-        r, t_round = rounding(eps)
+        r, t_round, _ = rounding(eps)
         settings = {"method": "tt", "match": label, "eps": eps, "eps_svd": eps0,
                     "order": _axis_names(parsed), "order_mode": "matched", "storage": storage,
                     "tucker": {"psnr": target_psnr, "relative_error": target_err,
