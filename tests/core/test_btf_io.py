@@ -17,13 +17,13 @@ from ttcore.btf import (
     BTF,
     BTFFormatError,
     Directions,
+    _stack,
     bonn81,
     load,
     read_imagestack,
     save_imagestack,
     save_ubo2003,
 )
-from ttcore.btf import _stack, cache
 
 W, H = 8, 6  # image columns (x) and rows (y): unequal so a transposition shows
 RED = (5, 7)  # the (view, light) cell whose image is pure red
@@ -175,10 +175,12 @@ def test_crop_and_step_equal_the_slice_of_the_full_load(ubo_dir: Path,
         load(ubo_dir, crop=(6, 0, 4, 4), cache=False)
 
 
-@pytest.mark.parametrize("problem", ["garbage", "truncated-jpeg", "wrong-size"])
+@pytest.mark.parametrize("problem", ["garbage", "truncated-jpeg", "wrong-size", "first"])
 def test_unreadable_images_are_reported_and_leave_no_cache(
         problem: str, ubo_zip: Path, tmp_path: Path, cache_home: Path) -> None:
-    victim = _member(ubo_zip, 0, 1)
+    victim = _member(ubo_zip, *((0, 0) if problem == "first" else (0, 1)))
+    if problem == "first":  # the image whose header sets the size for all
+        problem = "garbage"
     if problem == "garbage":
         name, blob = victim[:-4] + ".jpg", b"\xff\xd8 this is not JPEG data" * 20
     else:
@@ -194,6 +196,23 @@ def test_unreadable_images_are_reported_and_leave_no_cache(
     with pytest.raises(BTFFormatError, match="cannot be used") as err:
         load(z)
     assert len(err.value.corrupt) == 1 and name in err.value.corrupt[0]
+    assert _cached_files(cache_home) == []
+
+
+def test_damaged_zip_member_is_reported(ubo_zip: Path, tmp_path: Path,
+                                        cache_home: Path) -> None:
+    z = tmp_path / "damaged.zip"
+    shutil.copy(ubo_zip, z)
+    victim = _member(ubo_zip, 40, 2)
+    with zipfile.ZipFile(z) as zf:
+        info = zf.getinfo(victim)
+    blob = bytearray(z.read_bytes())
+    start = info.header_offset + 30 + len(info.filename.encode()) + len(info.extra)
+    blob[start + 10: start + 30] = bytes(20)  # inside the deflated data
+    z.write_bytes(bytes(blob))
+    with pytest.raises(BTFFormatError, match="cannot be extracted") as err:
+        load(z)
+    assert victim in err.value.corrupt[0]
     assert _cached_files(cache_home) == []
 
 
@@ -376,7 +395,8 @@ def _stack_dirs() -> tuple[Directions, Directions]:
     return Directions([0, 20, 40], [0, 90, 200]), Directions([10, 70], [45, 300])
 
 
-def test_image_stack_exr_linear_with_csv_manifest(tmp_path: Path) -> None:
+@pytest.mark.parametrize("ext", ["exr", "hdr"])
+def test_image_stack_linear_with_csv_manifest(ext: str, tmp_path: Path) -> None:
     tmp_path = tmp_path / "stack"  # beside, not around, the cache folder
     tmp_path.mkdir()
     views, lights = _stack_dirs()
@@ -385,7 +405,7 @@ def test_image_stack_exr_linear_with_csv_manifest(tmp_path: Path) -> None:
     rows = ["# a comment", "File,light_theta,light_phi,view_theta,view_phi,extra"]
     cells = [(v, l) for v in range(3) for l in range(2)][::-1]  # noqa: E741
     for v, l in cells:  # noqa: E741
-        name = f"sub/v{v}l{l}.exr"
+        name = f"sub/v{v}l{l}.{ext}"
         (tmp_path / "sub").mkdir(exist_ok=True)
         _write(tmp_path / name, data[:, :, :, v, l].transpose(1, 0, 2))
         rows.append(f"{name},{lights.theta[l]},{lights.phi[l]},{views.theta[v]},"
@@ -394,9 +414,11 @@ def test_image_stack_exr_linear_with_csv_manifest(tmp_path: Path) -> None:
     btf = load(tmp_path)
     assert btf.encoding == "linear" and btf.data.dtype == np.float32
     assert btf.views == views and btf.lights == lights  # sorted by theta, then phi
-    np.testing.assert_array_equal(btf.data, data)
+    # Radiance HDR (RGBE) keeps 8 bits per channel under the pixel's shared exponent
+    err = np.abs(btf.data - data) / data.max(axis=2, keepdims=True)
+    assert err.max() <= (0 if ext == "exr" else 1 / 128)
     np.testing.assert_array_equal(load(tmp_path / "manifest.csv", crop=(1, 1, 2, 3)).data,
-                                  data[1:3, 1:4])
+                                  btf.data[1:3, 1:4])
 
 
 def test_image_stack_json_tables_and_writer_round_trip(tmp_path: Path) -> None:

@@ -22,6 +22,7 @@ import shutil
 import tempfile
 import threading
 import zipfile
+import zlib
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ThreadPoolExecutor, wait
 from dataclasses import dataclass
@@ -149,7 +150,7 @@ class Source:
         try:
             with self._zip.open(info) as src:
                 data = src.read(MAX_MEMBER_BYTES + 1)
-        except (zipfile.BadZipFile, OSError, EOFError, ValueError) as exc:
+        except (zipfile.BadZipFile, zlib.error, OSError, EOFError, ValueError) as exc:
             raise _ImageError(name, f"cannot be extracted ({exc})") from None
         try:
             with open(tmp, "wb") as f:
@@ -279,16 +280,19 @@ class ImageInfo:
 
 def probe(source: Source, name: str) -> ImageInfo:
     """Read only the header of image ``name``."""
-    with source.local(name) as path:
-        inp = oiio.ImageInput.open(path)
-        if inp is None:
-            raise BTFFormatError(source.path, f"{name!r} is not a readable image "
-                                              f"({_oiio_error(path)})")
-        try:
-            s = inp.spec()
-            return ImageInfo(s.width, s.height, s.nchannels, str(s.format))
-        finally:
-            inp.close()
+    try:
+        with source.local(name) as path:
+            inp = oiio.ImageInput.open(path)
+            if inp is None:
+                raise _ImageError(name, f"is not a readable image ({_oiio_error(path)})")
+            try:
+                s = inp.spec()
+                return ImageInfo(s.width, s.height, s.nchannels, str(s.format))
+            finally:
+                inp.close()
+    except _ImageError as exc:
+        raise BTFFormatError(source.path, "an image cannot be used", corrupt=[str(exc)],
+                             hint="replace or re-download the file") from None
 
 
 def _oiio_error(path: str) -> str:
@@ -308,6 +312,7 @@ class Decoding:
 
 
 def _decode_one(path: str, name: str, out: np.ndarray, dec: Decoding) -> None:
+    """Decode image ``name`` at ``path`` into ``out``, ``(ny, nx, C)`` rows x columns."""
     r, info = dec.region, dec.info
     inp = oiio.ImageInput.open(path)
     if inp is None:
@@ -327,17 +332,27 @@ def _decode_one(path: str, name: str, out: np.ndarray, dec: Decoding) -> None:
     finally:
         inp.close()
     px = np.asarray(px).reshape(r.y1 - r.y0, s.width, dec.channels)
-    block = px[:: r.sy, r.x0: r.x1: r.sx].transpose(1, 0, 2)
+    block = px[:: r.sy, r.x0: r.x1: r.sx]
     if dec.scale != 1.0:
         np.multiply(block, dec.scale, out=out, casting="same_kind")
     else:
         out[...] = block
 
 
+#: Bytes of the per-thread staging buffer (images of one view, decoded before the transpose).
+STAGING_BYTES = 32 << 20
+
+
 def decode_grid(source: Source, grid: dict[tuple[int, int], str], out: np.ndarray,
                 dec: Decoding, progress: ProgressCallback | None,
                 what: str = "decoding") -> None:
     """Decode ``grid[(v, l)]`` into ``out[:, :, :, v, l]`` for every cell, in parallel.
+
+    Writing one image into the ``(X, Y, C, V, L)`` array touches a byte on
+    every page of it (``v`` and ``l`` are the fastest axes), which costs ~7x the
+    decoding itself. So each thread decodes a run of lights of one view into a
+    small contiguous staging buffer (at most :data:`STAGING_BYTES`, twice per
+    thread) and copies the run over with runs contiguous along ``l``.
 
     Raises
     ------
@@ -346,26 +361,39 @@ def decode_grid(source: Source, grid: dict[tuple[int, int], str], out: np.ndarra
     Cancelled
         When ``progress`` asked to stop (remaining work is abandoned).
     """
-    cells = sorted(grid)
-    n = len(cells)
-    n_chunks = min(n, 128)
-    chunks = [cells[i * n // n_chunks:(i + 1) * n // n_chunks] for i in range(n_chunks)]
+    nx, ny, nc, n_views, n_lights = out.shape
+    if len(grid) != n_views * n_lights:
+        raise ValueError(f"decode_grid needs a complete grid, got {len(grid)} cells")
+    n = len(grid)
+    batch = max(1, min(n_lights, STAGING_BYTES // (nx * ny * nc * out.itemsize)))
+    tasks = [(v, l0, min(n_lights, l0 + batch)) for v in range(n_views)
+             for l0 in range(0, n_lights, batch)]
     stop = threading.Event()
+    local = threading.local()
 
-    def work(chunk: list[tuple[int, int]]) -> int:
-        for v, l in chunk:  # noqa: E741
+    def work(task: tuple[int, int, int]) -> int:
+        v, l0, l1 = task
+        if not hasattr(local, "buf"):
+            local.buf = np.empty((batch, ny, nx, nc), out.dtype)
+            local.pixels_by_light = np.empty((ny * nx * nc, batch), out.dtype)
+        buf, tbuf, m = local.buf, local.pixels_by_light, l1 - l0
+        for k, l in enumerate(range(l0, l1)):  # noqa: E741
             if stop.is_set():
                 return 0
             name = grid[(v, l)]
             with source.local(name) as path:
-                _decode_one(path, name, out[:, :, :, v, l], dec)
-        return len(chunk)
+                _decode_one(path, name, buf[k], dec)
+        # two steps beat one 4-D transposing copy by ~2x: a 2-D transpose, then
+        # runs of m contiguous values into the result
+        np.copyto(tbuf[:, :m], buf[:m].reshape(m, -1).T)
+        out[:, :, :, v, l0:l1] = tbuf[:, :m].reshape(ny, nx, nc, m).transpose(1, 0, 2, 3)
+        return m
 
     done = 0
     report(progress, 0.0, f"{what} {n} images")
     pool = ThreadPoolExecutor(max_workers=workers(), thread_name_prefix="ttbtf-decode")
     try:
-        pending: set[Future[int]] = {pool.submit(work, c) for c in chunks}
+        pending: set[Future[int]] = {pool.submit(work, t) for t in tasks}
         while pending:
             finished, pending = wait(pending, return_when=FIRST_COMPLETED)
             for fut in finished:
@@ -477,18 +505,39 @@ def write_images(btf: BTF, items: Sequence[tuple[str, int, int]], target: Path, 
     target.parent.mkdir(parents=True, exist_ok=True)
     n = len(items)
 
-    def encode(k: int) -> str:
-        name, v, l = items[k]  # noqa: E741
-        img = np.asarray(btf.data[:, :, :, v, l]).transpose(1, 0, 2)
-        eight_bit = name.lower().endswith((".jpg", ".jpeg", ".png"))
-        if eight_bit and img.dtype != np.uint8:
-            img = np.clip(np.rint(img), 0, 255).astype(np.uint8)
-        elif not eight_bit:
-            img = img.astype(np.float32, copy=False)
-        out_path = os.path.join(root, *name.split("/"))
-        os.makedirs(os.path.dirname(out_path), exist_ok=True)
-        write_image(out_path, np.ascontiguousarray(img), quality)
-        return out_path
+    # Reading one image out of the (X, Y, C, V, L) array touches a byte on every
+    # page of it; so each task gathers a run of lights of one view at once (runs
+    # contiguous along l), transposes that block in two steps and then encodes.
+    img_bytes = btf.shape[0] * btf.shape[1] * btf.shape[2] * btf.data.itemsize
+    batch = max(1, STAGING_BYTES // img_bytes)
+    groups: list[list[int]] = []
+    for k, (_, v, l) in enumerate(items):  # noqa: E741
+        g = groups[-1] if groups else None
+        if g and items[g[-1]][1] == v and items[g[-1]][2] == l - 1 and len(g) < batch:
+            g.append(k)
+        else:
+            groups.append([k])
+
+    def encode(group: list[int]) -> list[str]:
+        v, l0 = items[group[0]][1], items[group[0]][2]
+        m = len(group)
+        X, Y, C = btf.shape[:3]
+        block = np.reshape(btf.data[:, :, :, v, l0:l0 + m], (X * Y * C, m))
+        by_light = np.ascontiguousarray(np.ascontiguousarray(block).T).reshape(m, X, Y, C)
+        paths = []
+        for j, k in enumerate(group):
+            name = items[k][0]
+            img = by_light[j].transpose(1, 0, 2)
+            eight_bit = name.lower().endswith((".jpg", ".jpeg", ".png"))
+            if eight_bit and img.dtype != np.uint8:
+                img = np.clip(np.rint(img), 0, 255).astype(np.uint8)
+            elif not eight_bit:
+                img = img.astype(np.float32, copy=False)
+            out_path = os.path.join(root, *name.split("/"))
+            os.makedirs(os.path.dirname(out_path), exist_ok=True)
+            write_image(out_path, np.ascontiguousarray(img), quality)
+            paths.append(out_path)
+        return paths
 
     report(progress, 0.0, f"writing {target.name}")
     work = tempfile.mkdtemp(prefix=f".{target.name}.", dir=target.parent)
@@ -497,15 +546,17 @@ def write_images(btf: BTF, items: Sequence[tuple[str, int, int]], target: Path, 
     tmp_zip = os.path.join(work, "archive.zip")
     pool = ThreadPoolExecutor(max_workers=workers(), thread_name_prefix="ttbtf-encode")
     try:
-        written = pool.map(encode, range(n))
+        written = pool.map(encode, groups)
         zf = zipfile.ZipFile(tmp_zip, "w", zipfile.ZIP_STORED) if as_zip else None
+        done = 0
         try:
-            for k, file in enumerate(written):
-                if zf is not None:
-                    zf.write(file, f"{zip_top}/{items[k][0]}")
-                    os.unlink(file)
-                if k % 64 == 63:
-                    report(progress, (k + 1) / n, f"writing {target.name}")
+            for group, files in zip(groups, written, strict=True):
+                for k, file in zip(group, files, strict=True):
+                    if zf is not None:
+                        zf.write(file, f"{zip_top}/{items[k][0]}")
+                        os.unlink(file)
+                done += len(group)
+                report(progress, done / n, f"writing {target.name}")
             for name, blob in (extra or {}).items():
                 if zf is not None:
                     zf.writestr(f"{zip_top}/{name}", blob)

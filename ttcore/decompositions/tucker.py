@@ -24,9 +24,11 @@ How it is computed (built for the full-size 1.29e9-value uint8 BTF on 2 cores):
   mode, so an iteration reads the input only twice and its last step yields the
   core.
 - The error is measured exactly, in float64: for orthonormal factors
-  ``||A - A~||^2 = ||A||^2 - ||G||^2``. An iteration that would increase it
-  (floating-point noise at convergence) is rejected, so
-  ``errors_per_iteration`` never increases.
+  ``||A - A~||^2 = ||A||^2 - ||G||^2``. HOOI cannot raise it in exact
+  arithmetic; when rounding noise at convergence makes an iteration look
+  worse, the iterations go on but the best factors seen are kept, so
+  ``errors_per_iteration`` (the error of the result after 0, 1, 2, ...
+  iterations) never increases.
 - A mode whose rank equals its size (the colour mode at rank 3) gets the
   identity factor and is never projected.
 - The working set is planned from the shapes before anything is allocated and
@@ -41,7 +43,7 @@ import logging
 import math
 import warnings
 from collections.abc import Mapping, Sequence
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 import scipy.linalg
@@ -50,7 +52,7 @@ from numpy.typing import ArrayLike, DTypeLike
 
 from .._validate import check_array, check_eps, check_indices, check_memory
 from ..progress import ProgressCallback, report, scaled
-from .base import Decomposition
+from .base import Decomposition, balance_powers_of_two
 
 __all__ = ["Tucker", "paper_ranks", "plan_memory", "tucker"]
 
@@ -69,11 +71,12 @@ FLOAT64_EPS = 3e-3
 # ---------------------------------------------------------------------------
 
 
-def _blocks(a: int, n: int, b: int, budget: int = BLOCK_VALUES):
+def _blocks(a: int, n: int, b: int, budget: int | None = None):
     """Yield ``(a0, a1, b0, b1)`` covering an ``(a, n, b)`` array with blocks of <= budget values.
 
     Every block holds whole mode-``n`` fibres.
     """
+    budget = budget or BLOCK_VALUES
     if n * b <= budget:
         ka = max(1, budget // (n * b))
         for a0 in range(0, a, ka):
@@ -85,7 +88,8 @@ def _blocks(a: int, n: int, b: int, budget: int = BLOCK_VALUES):
                 yield a0, a0 + 1, b0, min(b, b0 + kb)
 
 
-def _n_blocks(a: int, n: int, b: int, budget: int = BLOCK_VALUES) -> int:
+def _n_blocks(a: int, n: int, b: int, budget: int | None = None) -> int:
+    budget = budget or BLOCK_VALUES
     if n * b <= budget:
         return -(-a // max(1, budget // (n * b)))
     return a * -(-b // max(1, budget // n))
@@ -218,7 +222,7 @@ def _clip_ranks(ranks: int | Sequence[int], shape: tuple[int, ...]) -> tuple[int
     if any(r < 1 for r in req):
         raise ValueError(f"every rank must be >= 1, got {req}")
     total = math.prod(shape)
-    clipped = tuple(min(r, i, total // i) for r, i in zip(req, shape))
+    clipped = tuple(min(r, i, total // i) for r, i in zip(req, shape, strict=True))
     if clipped != req:
         warnings.warn(
             f"ranks {req} exceed what the {shape} tensor allows; clipped to {clipped}",
@@ -423,9 +427,10 @@ def _tucker(a: np.ndarray, fixed: tuple[int, ...] | None, eps: float | None, ite
     order = [n for n in order if factors[n] is not None]
 
     # ---- HOOI ---- (nothing to iterate when every factor is the identity)
+    current = list(factors)
     for it in range(iters if order else 0):
         base = w_norm + w_init + w_iter * it
-        new_f = list(factors)
+        new_f = list(current)
         t = a
         for k, n in enumerate(order):
             sub = scaled(progress, base + w_iter * k / len(order),
@@ -433,22 +438,27 @@ def _tucker(a: np.ndarray, fixed: tuple[int, ...] | None, eps: float | None, ite
             y = t
             others = order[k + 1:]
             for j, m in enumerate(others):
-                y = _ttm(y, m, new_f[m], work,
+                u_m = new_f[m]
+                assert u_m is not None  # every mode in the order has a factor
+                y = _ttm(y, m, u_m, work,
                          scaled(sub, 0.6 * j / len(others), 0.6 * (j + 1) / len(others)),
                          f"HOOI {it + 1}: projecting mode {m} for mode {n}")
             g = _gram(y, n, work, scaled(sub, 0.6, 0.75), f"HOOI {it + 1}: Gram of mode {n}")
             del y
-            new_f[n], _ = _leading(g, ranks[n])
-            t = _ttm(t, n, new_f[n], work, scaled(sub, 0.75, 1.0),
+            u_n, _ = _leading(g, ranks[n])
+            new_f[n] = u_n
+            t = _ttm(t, n, u_n, work, scaled(sub, 0.75, 1.0),
                      f"HOOI {it + 1}: projecting mode {n}")
         err = _rel_error(norm2, t)
-        if err > errors[-1]:
-            log.info("HOOI iteration %d would raise the error (%.9g > %.9g); stopping",
-                     it + 1, err, errors[-1])
-            break
-        factors, core = new_f, t
-        errors.append(err)
-        if tol is not None and errors[-2] - err < tol:
+        current = new_f  # HOOI goes on from the newest factors ...
+        if err <= errors[-1]:  # ... but the result is the best seen (float noise at convergence)
+            factors, core = new_f, t
+        else:
+            log.debug("HOOI iteration %d: error %.9g above the best %.9g (rounding noise); "
+                      "keeping the best", it + 1, err, errors[-1])
+        del t
+        errors.append(min(err, errors[-1]))
+        if tol is not None and errors[-2] - errors[-1] < tol:
             break
 
     full_factors = [np.eye(shape[n], dtype=work) if f is None else f.astype(work)
@@ -520,33 +530,52 @@ class Tucker(Decomposition):
     def n_params(self) -> int:
         return int(self.core.size + sum(f.size for f in self.factors))
 
-    def ops_per_texel(self, colour_axis: int | None = 2) -> int:
+    def ops_per_texel(self, colour_axis: int | None = 2, *,
+                      convention: Literal["paper", "minimal"] = "paper") -> int:
         """Sums plus products to decode one texel (all colours), counted as the seed paper does.
 
         A random access traverses the whole core: the non-colour modes are
-        contracted in axis order with their factor rows (mode ``k`` costs
-        ``(2 R_k - 1)`` times the number of remaining core entries), keeping the
-        colour mode; the paper's count then adds ``(2 R_c - 1) R_last`` for the
-        colour factor applied to the final ``R_c x R_last`` matrix. This
-        reproduces every N-SVD row of the paper's Table 1 exactly (e.g. ranks
-        96, 96, 3, 30, 30 -> 50,028,537). With ``colour_axis=None`` it is the
-        count for one scalar value (all modes contracted).
+        contracted in axis order with their factor rows, keeping the colour
+        mode; contracting mode ``k`` costs ``(2 R_k - 1)`` times the number of
+        core entries left after it (``R_k`` products and ``R_k - 1`` sums each).
+        That leaves ``R_c`` values.
+
+        ``convention="paper"`` then adds ``(2 R_c - 1) R_last`` (the colour
+        factor applied to the last ``R_c x R_last`` intermediate), which
+        reproduces every N-SVD operation count of the paper's Table 1 exactly
+        (e.g. ranks 96, 96, 3, 30, 30 -> 50,028,537). ``"minimal"`` instead
+        counts the ``C x R_c`` colour factor applied to the ``R_c`` values,
+        ``C (2 R_c - 1)``.
+
+        Parameters
+        ----------
+        colour_axis
+            Mode holding the colours; ``None`` counts one scalar value (every
+            mode contracted).
+        convention
+            ``"paper"`` or ``"minimal"`` (see above).
         """
         ranks = self.ranks
         if colour_axis is not None and not 0 <= colour_axis < len(ranks):
             raise ValueError(f"colour_axis must be None or in 0..{len(ranks) - 1}, "
                              f"got {colour_axis}")
+        if convention not in ("paper", "minimal"):
+            raise ValueError(f"convention must be 'paper' or 'minimal', got {convention!r}")
         remaining = math.prod(ranks)
         ops = 0
-        last = None
+        last = 1
         for k, r in enumerate(ranks):
             if k == colour_axis:
                 continue
             remaining //= r
             ops += (2 * r - 1) * remaining
             last = r
-        if colour_axis is not None and last is not None:
-            ops += (2 * ranks[colour_axis] - 1) * last
+        if colour_axis is not None:
+            rc = ranks[colour_axis]
+            if convention == "paper":
+                ops += (2 * rc - 1) * last
+            else:
+                ops += self.shape[colour_axis] * (2 * rc - 1)
         return int(ops)
 
     # ---- decoding ----
@@ -568,22 +597,38 @@ class Tucker(Decomposition):
         return self._cache[key]
 
     def _contract_rows(self, idx: np.ndarray, keep: int | None) -> np.ndarray:
-        """Contract the core with the factor rows at ``idx`` for every mode but ``keep``."""
+        """Contract the core with the factor rows at ``idx`` for every mode but ``keep``.
+
+        The two largest-rank modes go together: the row-wise Kronecker product of
+        their factor rows (``M x R_a R_b``) times the core reshaped to
+        ``R_a R_b x rest`` is one large GEMM that traverses the whole core without
+        a big intermediate; the remaining modes are batched matrix-vector products
+        on the small result.
+        """
         modes, core, factors = self._prepared(keep)
         m = idx.shape[0]
-        tail = core.size // core.shape[0]
         out_r = core.shape[-1] if keep is not None else 1
         out = np.empty((m, out_r), dtype=core.dtype)
-        step = max(1, 4 * BLOCK_VALUES // max(1, tail))
-        c2 = core.reshape(core.shape[0], -1)
+        lead = modes[:2]
+        width = math.prod(core.shape[:len(lead)])
+        c2 = core.reshape(width, -1)
+        step = max(1, 4 * BLOCK_VALUES // max(width, c2.shape[1]))
         for s in range(0, m, step):
             rows = idx[s:s + step]
-            z = factors[modes[0]][rows[:, modes[0]]] @ c2  # one GEMM over the whole core
-            for n in modes[1:]:
-                z = z.reshape(z.shape[0], self.core.shape[n], -1)
+            c = rows.shape[0]
+            if len(lead) == 2:
+                fa = factors[lead[0]][rows[:, lead[0]]]
+                fb = factors[lead[1]][rows[:, lead[1]]]
+                z = (fa[:, :, None] * fb[:, None, :]).reshape(c, width) @ c2
+            elif len(lead) == 1:
+                z = factors[lead[0]][rows[:, lead[0]]] @ c2
+            else:  # nothing to contract (a 1-mode tensor decoded along its only mode)
+                z = np.broadcast_to(c2, (c, c2.shape[1]))
+            for n in modes[2:]:
+                z = z.reshape(c, self.core.shape[n], -1)
                 f = factors[n][rows[:, n]]
                 z = np.matmul(f[:, None, :], z)[:, 0, :]
-            out[s:s + step] = z.reshape(z.shape[0], out_r)
+            out[s:s + step] = z.reshape(c, out_r)
         return out
 
     def evaluate(self, indices: ArrayLike) -> np.ndarray:
@@ -634,30 +679,33 @@ class Tucker(Decomposition):
     def astype(self, dtype: DTypeLike) -> Tucker:
         """Copy stored as ``dtype``; for float16 the core and factors are rescaled by powers of two.
 
-        The scales make the largest magnitude of the core and of every factor
-        equal (geometric mean of their ranges), so nothing overflows float16
-        (max 65504) and little underflows; the represented tensor is unchanged
-        up to rounding, and ``storage_error`` measures that rounding exactly.
+        The scales (exact, their product is 1) give the core and every factor
+        about the same largest magnitude (see
+        :func:`~ttcore.decompositions.base.balance_powers_of_two`): the core of
+        a full BTF holds ``~1e7``, far beyond float16's 65504, while the
+        orthonormal factors hold values below 1. ``storage_error`` of the copy is
+        ``||T_cast - T|| / ||A||`` (``||T||`` when ``norm`` is unknown), measured
+        exactly with float64 inner products, added to any earlier storage error.
+
+        Raises
+        ------
+        ValueError
+            For a non-float dtype, or when a balanced array still cannot be represented.
         """
         dt = np.dtype(dtype)
         if not np.issubdtype(dt, np.floating):
             raise ValueError(f"dtype must be a floating-point type, got {dt}")
-        core = np.asarray(self.core, dtype=np.float64)
-        factors = [np.asarray(f, dtype=np.float64) for f in self.factors]
+        arrays = [np.asarray(x, dtype=np.float64) for x in [self.core, *self.factors]]
         if dt.itemsize < 4:
-            logs = [math.log2(float(np.abs(x).max()) or 1.0) for x in [core, *factors]]
-            target = sum(logs) / len(logs)
-            shifts = [round(target - v) for v in logs]
-            shifts[0] -= sum(shifts)  # keep the product unchanged
-            core = np.ldexp(core, shifts[0])
-            factors = [np.ldexp(f, s) for f, s in zip(factors, shifts[1:])]
-            biggest = max(float(np.abs(x).max()) for x in [core, *factors])
-            if biggest > np.finfo(dt).max:
-                raise ValueError(f"this decomposition cannot be stored as {dt}: a coefficient "
-                                 f"of magnitude {biggest:.3g} remains after balancing")
-        out = Tucker(core.astype(dt), [f.astype(dt) for f in factors], self.error,
+            arrays = balance_powers_of_two(arrays, dt, absorb=0)
+        out = Tucker(arrays[0].astype(dt), [f.astype(dt) for f in arrays[1:]], self.error,
                      self.errors_per_iteration, self.norm)
-        out.storage_error = _relative_distance(self, out)
+        out.storage_error = self.storage_error
+        if dt.itemsize < self.core.dtype.itemsize:
+            self_sq = _inner(self, self)
+            ref2 = self.norm ** 2 if self.norm else self_sq
+            diff2 = self_sq - 2.0 * _inner(self, out) + _inner(out, out)
+            out.storage_error += math.sqrt(max(0.0, diff2) / ref2) if ref2 else 0.0
         return out
 
     def to_arrays(self) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
@@ -694,12 +742,12 @@ class Tucker(Decomposition):
         if core.shape != ranks:
             raise ValueError(f"core has shape {core.shape}, metadata says ranks {ranks}")
         factors = []
-        for n, (i, r) in enumerate(zip(shape, ranks)):
+        for n, (i, r) in enumerate(zip(shape, ranks, strict=True)):
             f = np.asarray(arrays[f"factor{n}"])
             if f.shape != (i, r):
                 raise ValueError(f"factor{n} has shape {f.shape}, expected {(i, r)}")
             factors.append(f)
-        for name, x in zip(names, [core, *factors]):
+        for name, x in zip(names, [core, *factors], strict=True):
             if not np.issubdtype(x.dtype, np.floating) or not np.isfinite(x).all():
                 raise ValueError(f"{name} must hold finite floating-point values")
         out = cls(core, factors, meta.get("error"), meta.get("errors_per_iteration"),
@@ -715,14 +763,6 @@ def _inner(a: Tucker, b: Tucker) -> float:
         w = np.asarray(a.factors[n], np.float64).T @ np.asarray(b.factors[n], np.float64)
         t = np.moveaxis(np.tensordot(t, w, axes=([n], [1])), -1, n)
     return float(np.dot(np.asarray(a.core, np.float64).ravel(), t.ravel()))
-
-
-def _relative_distance(a: Tucker, b: Tucker) -> float:
-    """``||A - B|| / ||A||`` computed from the cores and factors (float64)."""
-    aa, bb, ab = _inner(a, a), _inner(b, b), _inner(a, b)
-    if aa <= 0.0:
-        return 0.0
-    return math.sqrt(max(0.0, aa + bb - 2.0 * ab) / aa)
 
 
 # ---------------------------------------------------------------------------
@@ -742,7 +782,7 @@ def _paper_shape_ranks(shape: Sequence[int], big: int, colour_axis: int) -> tupl
 
 
 def _n_params(shape: Sequence[int], ranks: Sequence[int]) -> int:
-    return math.prod(ranks) + sum(i * r for i, r in zip(shape, ranks))
+    return math.prod(ranks) + sum(i * r for i, r in zip(shape, ranks, strict=True))
 
 
 def paper_ranks(
@@ -820,6 +860,7 @@ def paper_ranks(
 
     if array is None:
         raise ValueError("target_error needs the tensor: pass array=")
+    assert target_error is not None
     eps = check_eps(target_error, "target_error")
     a = check_array(array)
     if tuple(a.shape) != shape:
@@ -838,7 +879,7 @@ def paper_ranks(
 
     def bounds(big: int) -> tuple[float, float]:
         r = _paper_shape_ranks(shape, big, colour_axis)
-        d = [t[r[n]] for t, n in zip(tails, modes)]
+        d = [t[r[n]] for t, n in zip(tails, modes, strict=True)]
         return max(d), sum(d)
 
     target2 = eps * eps
