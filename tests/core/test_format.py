@@ -349,3 +349,36 @@ def test_fuzz_only_format_error(tmp_path, saved):
         else:                       # a harmless edit (e.g. a changed name) may still load
             outcomes["loaded"] += 1
     assert outcomes["refused"] > 2500
+
+
+# ---- the real methods ---------------------------------------------------------------------
+
+
+@pytest.fixture(params=["tt", "tucker"])
+def real(request, rng) -> CompressedBTF:
+    from ttcore import tt_svd, tucker
+
+    a = rng.random(SHAPE).astype(np.float32) * 200
+    dec = tt_svd(a, 0.2) if request.param == "tt" else tucker(a, ranks=(3, 3, 3, 2, 2))
+    c = make(rng)
+    c.decomposition = dec.astype(np.float16)
+    c._decoder = None
+    return c
+
+
+def test_real_methods_round_trip_and_survive_fuzzing(tmp_path, real):
+    path = fmt.save(tmp_path / "real.ttbtf", real)
+    back = fmt.load(path)
+    assert type(back.decomposition) is type(real.decomposition)
+    assert back.ranks == real.ranks and back.method == real.method
+    np.testing.assert_array_equal(back.image(3, 2), real.image(3, 2))
+    q = [[5, 4, 3, 2], [0, 1, 2, 0]]
+    np.testing.assert_array_equal(back.texels(q), real.texels(q))
+    raw = path.read_bytes()
+    h = header_of(raw)
+    rng = np.random.default_rng(5)
+    for _ in range(1000):
+        try:
+            fmt.load(io.BytesIO(_mutate(raw, rng, h)))
+        except fmt.FormatError:
+            pass
