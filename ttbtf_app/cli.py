@@ -692,7 +692,7 @@ def main(argv: list[str] | None = None) -> int:
         from ttcore import Cancelled
         from ttcore.format import FormatError
 
-        code = 2 if isinstance(exc, (FormatError, ValueError, IndexError, KeyError,
+        code = 2 if isinstance(exc, (FormatError, ValueError, IndexError,
                                      FileNotFoundError, NotADirectoryError,
                                      IsADirectoryError)) and not isinstance(exc, Cancelled) \
             else 1
