@@ -715,12 +715,15 @@ def match_tucker(btf: BTF, tucker_result: CompressedBTF,
         parsed, _ = auto_order(btf, target_err, progress=scaled(progress, 0.0, 0.05))
 
     # one TT-SVD, tight enough to be larger than the Tucker result
+    # (at most three tries: when even eps = Tucker's error / 8 gives a TT below the Tucker
+    # size, TT(2) is that TT and ``settings["tt2_at_tucker_size"]`` is False)
     eps0 = target_err / 2
     t0 = time.perf_counter()
-    while True:
-        report(progress, 0.05, f"TT-SVD at eps {eps0:.3g}")
-        tt0 = tt_svd(btf.data, eps0, order=parsed, progress=scaled(progress, 0.05, 0.4))
-        if tt0.nbytes(storage) > budget_bytes or eps0 < 1e-4:
+    for attempt in range(3):
+        report(progress, 0.05 + 0.1 * attempt, f"TT-SVD at eps {eps0:.3g}")
+        tt0 = tt_svd(btf.data, eps0, order=parsed,
+                     progress=scaled(progress, 0.05 + 0.1 * attempt, 0.15 + 0.1 * attempt))
+        if tt0.nbytes(storage) > budget_bytes or attempt == 2:
             break
         eps0 /= 2
     t_svd = time.perf_counter() - t0
@@ -788,7 +791,8 @@ def match_tucker(btf: BTF, tucker_result: CompressedBTF,
                                "ranks": list(tucker_result.ranks)},
                     "rule": ("smallest TT with PSNR >= Tucker's" if label == "tt1"
                              else "best-PSNR TT with nbytes <= Tucker's"),
-                    "roundings_tried": len(rounded), "errors_measured": len(measured)}
+                    "roundings_tried": len(rounded), "errors_measured": len(measured),
+                    "tt2_at_tucker_size": bool(tt0.nbytes(storage) > budget_bytes)}
         out.append(_finish(btf, r, parsed, storage, settings, t_svd + t_round,
                            time.perf_counter(), scaled(progress, *lo_hi),
                            extra={"t_search_s": t_search}, errors=errors(eps)))
