@@ -477,7 +477,10 @@ def cmd_compare(args: argparse.Namespace) -> int:
     with _progress(args) as bar:
         btf = open_input(args, bar)
         if ranks is None and eps is None:
-            ranks = codec.tucker_ranks_for_psnr(btf, args.tucker_psnr, progress=bar)
+            if args.tucker_psnr is not None:
+                ranks = codec.tucker_ranks_for_psnr(btf, args.tucker_psnr, progress=bar)
+            else:
+                ranks = codec.tucker_ranks_for_ratio(btf, args.tucker_ratio)
         nsvd = codec.compress(btf, "tucker", eps=eps, ranks=ranks, progress=bar)
         tt1, tt2 = codec.match_tucker(btf, nsvd, progress=bar, order=args.order)
     rows = [_row("N-SVD", nsvd), _row("TT (1)", tt1), _row("TT (2)", tt2)]
@@ -639,9 +642,12 @@ def build_parser() -> argparse.ArgumentParser:
                        "paper's Table 1.", epilog=EPILOG_INPUT)
     _add_input(p)
     g = p.add_mutually_exclusive_group()
-    g.add_argument("--tucker-psnr", type=float, default=30.0, metavar="DB",
-                   help="Tucker ranks of the paper's shape (R,R,3,r,r) for at least this "
-                   "PSNR (default 30 dB, as the paper's rows)")
+    g.add_argument("--tucker-ratio", type=float, default=25.0, metavar="K",
+                   help="Tucker ranks of the paper's shape (R,R,3,r,r) for a K:1 compression "
+                   "ratio against 8-bit data (default 25, about the paper's N-SVD rows)")
+    g.add_argument("--tucker-psnr", type=float, metavar="DB",
+                   help="paper-shaped Tucker ranks for at least this PSNR instead (slower: "
+                   "bounds from every mode's spectrum)")
     g.add_argument("--tucker-eps", type=float, metavar="E",
                    help="Tucker tolerance instead (ranks chosen by truncated HOSVD)")
     g.add_argument("--tucker-ranks", metavar="R,R,3,r,r", help="Tucker ranks instead")

@@ -42,6 +42,7 @@ __all__ = [
     "measure",
     "parse_order",
     "tucker_ranks_for_psnr",
+    "tucker_ranks_for_ratio",
 ]
 
 log = logging.getLogger(__name__)
@@ -617,6 +618,20 @@ def compress(btf: BTF, method: Method = "tt", eps: float | None = None,
     log.info("%s of %s: ranks %s in %.2f s", method, btf.shape, dec.ranks, t_dec)
     return _finish(btf, dec, parsed, storage, settings, t_dec, t_start,
                    scaled(progress, work[1], 1.0))
+
+
+def tucker_ranks_for_ratio(btf: BTF, ratio: float = 25.0,
+                           storage: Storage = "float16") -> tuple[int, ...]:
+    """The largest Tucker ranks of the paper's shape ``(R, R, 3, r, r)`` within ``ratio``:1.
+
+    The ratio is against the 8-bit raw size (one byte a value), coefficients at ``storage``.
+    """
+    from .decompositions.tucker import paper_ranks
+
+    if not ratio > 1:
+        raise ValueError(f"the compression ratio must be > 1, got {ratio}")
+    budget = int(btf.data.size / ratio)
+    return tuple(int(r) for r in paper_ranks(btf.shape, target_nbytes=budget, dtype=storage))
 
 
 def tucker_ranks_for_psnr(btf: BTF, psnr: float = 30.0, refine: bool = False,
