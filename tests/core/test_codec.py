@@ -313,3 +313,16 @@ def test_a_ttbtf_file_opens_as_a_btf(tmp_path, btf):
     assert whole.views == btf.views and whole.name == btf.name
     part = load(path, crop=(2, 1, 4, 5), step=2)
     np.testing.assert_array_equal(part.data, want[2:6:2, 1:6:2])
+
+
+def test_paper_shaped_tucker_ranks_for_a_ratio_or_a_psnr(textured):
+    r = codec.tucker_ranks_for_ratio(textured, 4.0)
+    assert r[2] == 3 and r[0] == r[1] and r[3] == r[4]
+    assert (math.prod(r) + sum(n * k for n, k in zip(textured.shape, r, strict=True))) * 2 \
+        <= textured.data.size / 4
+    with pytest.raises(ValueError, match="ratio"):
+        codec.tucker_ranks_for_ratio(textured, 0.5)
+    r30 = codec.tucker_ranks_for_psnr(textured, 30.0)
+    assert codec.compress(textured, "tucker", ranks=r30).metrics["psnr"] >= 30.0 - 0.05
+    with pytest.raises(ValueError, match="out of reach"):
+        codec.tucker_ranks_for_psnr(textured, -20.0)
