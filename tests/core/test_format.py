@@ -374,6 +374,12 @@ def test_real_methods_round_trip_and_survive_fuzzing(tmp_path, real):
     np.testing.assert_array_equal(back.image(3, 2), real.image(3, 2))
     q = [[5, 4, 3, 2], [0, 1, 2, 0]]
     np.testing.assert_array_equal(back.texels(q), real.texels(q))
+    if real.method == "tt":      # the documented numpy-only texel decoder agrees
+        ns: dict = {}
+        exec(compile(_doc_snippet(), "FORMAT.md", "exec"), ns)
+        header, arrays = ns["read_ttbtf"](path)
+        np.testing.assert_allclose(ns["tt_texel"](header, arrays, 5, 4, 3, 2),
+                                   real.texels([[5, 4, 3, 2]])[0], rtol=1e-4, atol=1e-3)
     raw = path.read_bytes()
     h = header_of(raw)
     rng = np.random.default_rng(5)
