@@ -138,7 +138,7 @@ def test_working_set_stays_within_the_plan(rng, monkeypatch, ranks):
 def test_refuses_up_front_when_memory_would_not_fit(btf_like, monkeypatch):
     monkeypatch.setenv("TTBTF_MAX_BYTES", "1000")
     calls = []
-    with pytest.raises(InsufficientMemoryError, match="GiB"):
+    with pytest.raises(InsufficientMemoryError, match=r"needs about .* but only 1000 B may be used"):
         ttcore.tucker(btf_like, ranks=(4, 4, 3, 3, 3), progress=lambda f, m: calls.append(f))
     assert calls == []
 
@@ -316,8 +316,8 @@ def test_bad_arrays_are_refused():
         ttcore.tucker(np.float32(3), ranks=1)
     with pytest.raises(ValueError, match="NaN"):
         ttcore.tucker(np.array([[1.0, np.nan], [0, 1]]), ranks=1)
-    with pytest.raises(ValueError, match="zeros"):
-        ttcore.tucker(np.zeros((3, 4)), ranks=1)
+    zero = ttcore.tucker(np.zeros((3, 4)), ranks=1)  # all zeros is exact, not an error
+    assert zero.error == 0.0 and not zero.full().any() and zero.ranks == (1, 1)
 
 
 def test_bad_queries_are_refused(small_tucker):
@@ -379,9 +379,11 @@ def test_float32_miss_falls_back_to_float64(rng, monkeypatch, caplog):
     # float64 instead of returning a result that breaks the bound
     monkeypatch.setattr(tk, "FLOAT64_EPS", 0.0)
     a = low_rank(rng, (8, 9, 3, 7, 6), (3, 3, 2, 3, 3)).astype(np.float32)
+    seen = []
     with caplog.at_level("INFO", logger="ttcore.decompositions.tucker"):
-        t = ttcore.tucker(a, eps=1e-5)
+        t = ttcore.tucker(a, eps=1e-5, progress=lambda f, m: seen.append(f))
     assert "redoing in float64" in caplog.text
+    assert all(b >= a_ - 1e-12 for a_, b in zip(seen, seen[1:], strict=False))  # no jump back
     assert t.core.dtype == np.float64
     assert t.error <= 1e-5
     assert rel(dense(t), a.astype(np.float64)) <= 1e-5

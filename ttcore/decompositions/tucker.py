@@ -52,7 +52,7 @@ from numpy.typing import ArrayLike, DTypeLike
 
 from .._validate import check_array, check_eps, check_indices, check_memory
 from ..progress import ProgressCallback, report, scaled
-from .base import Decomposition, balance_powers_of_two
+from .base import Decomposition, balance_powers_of_two, relative_difference
 
 __all__ = ["Tucker", "paper_ranks", "plan_memory", "tucker"]
 
@@ -166,12 +166,12 @@ def _ttm(t: np.ndarray, mode: int, u: np.ndarray, work: np.dtype,
     for k, (a0, a1, b0, b1) in enumerate(_blocks(a, n, b)):
         x = t3[a0:a1, :, b0:b1]
         ka, kb = a1 - a0, b1 - b0
-        if kb >= 256 or ka == 1:  # a few wide GEMMs: (r x n) @ (n x kb)
-            xb = bufs.get(0, (ka, n, kb))
-            np.copyto(xb, x, casting="unsafe")
-            yb = bufs.get(1, (ka, r, kb))
-            np.matmul(ut, xb, out=yb)
-            o3[a0:a1, :, b0:b1] = yb
+        if kb >= 256 or ka == 1:  # wide GEMMs (r x n) @ (n x kb), written straight into out
+            # (2-D products: numpy's stacked matmul is several times slower than BLAS here)
+            xb = bufs.get(0, (n, kb))
+            for i in range(ka):
+                np.copyto(xb, x[i], casting="unsafe")
+                np.matmul(ut, xb, out=o3[a0 + i, :, b0:b1])
         else:  # one tall GEMM: (ka kb x n) @ (n x r)
             xb = bufs.get(0, (ka, kb, n))
             np.copyto(xb, x.transpose(0, 2, 1), casting="unsafe")
@@ -198,7 +198,15 @@ def _sq_norm(t: np.ndarray, progress: ProgressCallback | None = None) -> float:
 
 def _leading(g: np.ndarray, rank: int) -> tuple[np.ndarray, np.ndarray]:
     """Leading ``rank`` eigenvectors of a symmetric PSD matrix, and all eigenvalues (descending)."""
-    w, v = scipy.linalg.eigh(g)
+    try:
+        w, v = scipy.linalg.eigh(g)
+    except np.linalg.LinAlgError as exc:  # LAPACK did not converge: another driver, then SVD
+        log.warning("eigh failed (%s); retrying with the QR-iteration driver", exc)
+        try:
+            w, v = scipy.linalg.eigh(g, driver="ev")
+        except np.linalg.LinAlgError:
+            u, sv, _ = np.linalg.svd(g)  # a symmetric PSD matrix: singular = eigen pairs
+            w, v = sv[::-1], u[:, ::-1]
     w, v = w[::-1], v[:, ::-1]
     return np.ascontiguousarray(v[:, :rank]), np.maximum(w, 0.0)
 
@@ -370,11 +378,19 @@ def tucker(
     else:  # ranks unknown until each Gram is seen: every projection is checked before it runs
         check_memory(_fixed_overhead(shape), f"Tucker of the {shape} tensor")
 
-    result = _tucker(a, fixed, eps, iters, progress, tol, work)
+    reached = [0.0]
+
+    def tracked(fraction: float, message: str) -> object:
+        reached[0] = max(reached[0], fraction)
+        return progress(fraction, message) if progress is not None else None
+
+    result = _tucker(a, fixed, eps, iters, tracked, tol, work)
     if eps is not None and result.error is not None and result.error > eps and work != np.float64:
         log.info("float32 Gram missed eps=%g (error %.6g); redoing in float64", eps,
                  result.error)
-        result = _tucker(a, None, eps, iters, progress, tol, np.dtype(np.float64))
+        report(progress, reached[0], "float32 missed the tolerance: redoing in float64")
+        result = _tucker(a, None, eps, iters, scaled(progress, reached[0], 1.0), tol,
+                         np.dtype(np.float64))
     report(progress, 1.0, "Tucker done")
     return result
 
@@ -386,8 +402,12 @@ def _tucker(a: np.ndarray, fixed: tuple[int, ...] | None, eps: float | None, ite
     w_norm, w_init = 0.04, 0.36 if iters else 0.96
     w_iter = (1.0 - w_norm - w_init) / max(1, iters)
     norm2 = _sq_norm(a, scaled(progress, 0.0, w_norm))
-    if norm2 == 0.0:
-        raise ValueError("the tensor is all zeros; there is nothing to decompose")
+    if norm2 == 0.0:  # exactly representable: a zero core (the requested ranks, else 1)
+        ranks0 = fixed if fixed is not None else (1,) * ndim
+        log.info("the tensor is all zeros: returning a zero Tucker of ranks %s", ranks0)
+        return Tucker(np.zeros(ranks0, dtype=work),
+                      [np.eye(n, r, dtype=work) for n, r in zip(shape, ranks0, strict=True)],
+                      0.0, [0.0], 0.0)
 
     # ---- initialisation: ST-HOSVD ----
     factors: list[np.ndarray | None] = [None] * ndim
@@ -702,10 +722,9 @@ class Tucker(Decomposition):
                      self.errors_per_iteration, self.norm)
         out.storage_error = self.storage_error
         if dt.itemsize < self.core.dtype.itemsize:
-            self_sq = _inner(self, self)
-            ref2 = self.norm ** 2 if self.norm else self_sq
-            diff2 = self_sq - 2.0 * _inner(self, out) + _inner(out, out)
-            out.storage_error += math.sqrt(max(0.0, diff2) / ref2) if ref2 else 0.0
+            aa = _inner(self, self)
+            out.storage_error += relative_difference(
+                aa, _inner(self, out), _inner(out, out), self.norm or math.sqrt(aa))
         return out
 
     def to_arrays(self) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
