@@ -15,6 +15,7 @@ import itertools
 import logging
 import math
 import time
+import warnings
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Literal
@@ -22,7 +23,7 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import ArrayLike, DTypeLike
 
-from ._validate import check_eps, check_indices, check_order
+from ._validate import ToleranceWarning, check_eps, check_indices, check_order
 from .btf.dataset import AXES, BTF
 from .btf.directions import Directions
 from .decompositions.base import Decomposition
@@ -607,8 +608,12 @@ def compress(btf: BTF, method: Method = "tt", eps: float | None = None,
         if ranks is not None and not isinstance(ranks, (int, np.integer)):
             raise ValueError(f"TT ranks are one rank cap (an int), got {ranks!r}")
         settings.update(ranks=None if ranks is None else int(ranks), budget=budget)
-        dec = tt_svd(btf.data, 0.0 if eps is None else eps, order=parsed,
-                     max_rank=None if ranks is None else int(ranks), progress=sub, budget=budget)
+        with warnings.catch_warnings():
+            if eps is None:     # ranks only: the cap is meant to bind, the error is measured
+                warnings.simplefilter("ignore", ToleranceWarning)
+            dec = tt_svd(btf.data, 0.0 if eps is None else eps, order=parsed,
+                         max_rank=None if ranks is None else int(ranks), progress=sub,
+                         budget=budget)
     else:
         rk = None if ranks is None else ([int(ranks)] * 5 if isinstance(ranks, (int, np.integer))
                                          else [int(r) for r in ranks])

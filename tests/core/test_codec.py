@@ -247,7 +247,8 @@ def test_round_trip_through_a_file(tmp_path, btf, method):
     assert back.method == method and back.ranks == c.ranks and back.order == c.order
     np.testing.assert_array_equal(back.image(3, 4), c.image(3, 4))
     q = [[1, 2, 3, 4], [7, 7, 8, 8]]
-    np.testing.assert_array_equal(back.texels(q), c.texels(q))
+    # same float16 coefficients; only the float32 evaluation order may differ (cached plans)
+    np.testing.assert_allclose(back.texels(q), c.texels(q), rtol=1e-5)
     assert back.metrics == c.metrics and back.settings == c.settings
     assert back.views == btf.views and back.lights == btf.lights and back.name == btf.name
     assert back.provenance == btf.provenance
