@@ -60,6 +60,8 @@ case "$cmd" in
     test)
         system_packages
         python_env
+        # the tests use small arrays, where OpenBLAS threads only spin (and fight over 2 cores)
+        export OPENBLAS_NUM_THREADS=${OPENBLAS_NUM_THREADS:-1}
         exec "$VENV/bin/python" -m pytest "$@"
         ;;
     run)
