@@ -298,6 +298,7 @@ def test_full_refused_when_too_big(rng):
 
 # ---- rounding ------------------------------------------------------------
 
+@pytest.mark.filterwarnings("ignore::ttcore.ToleranceWarning")  # a binding cap warns
 @SETTINGS
 @given(seed=st.integers(0, 2**31 - 1), eps1=st.sampled_from([0.0, 0.02, 0.1]),
        eps2=st.floats(0.0, 0.8), max_rank=st.one_of(st.none(), st.integers(1, 6)))
