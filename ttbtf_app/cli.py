@@ -15,6 +15,7 @@ import os
 import platform
 import sys
 import time
+import warnings
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, NoReturn
@@ -666,6 +667,12 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _show_warning(message: Warning | str, category: type[Warning], filename: str,
+                  lineno: int, file: Any = None, line: str | None = None) -> None:
+    """Warnings as one line on stderr, like errors (no file names or source lines)."""
+    sys.stderr.write(f"ttbtf: warning: {' '.join(str(message).split())}\n")
+
+
 def _one_line(exc: BaseException) -> str:
     text = " ".join(str(exc).split())
     return text or type(exc).__name__
@@ -680,6 +687,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.command is None:
             parser.print_help(sys.stderr)
             return 2
+        warnings.showwarning = _show_warning
         level = logging.WARNING - 10 * min(2, args.verbose)
         logging.basicConfig(level=level, stream=sys.stderr,
                             format="ttbtf: %(levelname)s %(name)s: %(message)s")

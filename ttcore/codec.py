@@ -509,10 +509,29 @@ def _finish(btf: BTF, dec: Decomposition, order: Sequence[int], storage: str,
 # ---- compress -----------------------------------------------------------------------------
 
 
+class CompressionWarning(UserWarning):
+    """A compression finished but its result is not worth keeping as it is (e.g. larger than
+    the raw data)."""
+
+
 def _check_btf(btf: Any) -> BTF:
     if not isinstance(btf, BTF):
         raise TypeError(f"compress needs a ttcore.btf.BTF, got {type(btf).__name__}; load one "
                         "with ttcore.btf.load or ttcore.btf.synthetic")
+    data = btf.data
+    if np.issubdtype(data.dtype, np.floating):
+        bad, first = 0, None
+        for x in range(data.shape[0]):  # one x-slab at a time: no full-size temporary
+            mask = ~np.isfinite(data[x])
+            n = int(np.count_nonzero(mask))
+            if n and first is None:
+                first = (x, *(int(i) for i in np.argwhere(mask)[0]))
+            bad += n
+        if bad:
+            where = ", ".join(f"{a}={i}" for a, i in zip(AXES, first or (), strict=True))
+            raise ValueError(
+                f"BTF {btf.name!r} holds {bad} NaN or Inf values (first at {where}); "
+                "nothing was compressed: repair the source images or mask those texels")
     return btf
 
 
@@ -621,8 +640,17 @@ def compress(btf: BTF, method: Method = "tt", eps: float | None = None,
         dec = tucker(btf.data, ranks=rk, eps=eps, iters=iters, progress=sub)
     t_dec = time.perf_counter() - t0
     log.info("%s of %s: ranks %s in %.2f s", method, btf.shape, dec.ranks, t_dec)
-    return _finish(btf, dec, parsed, storage, settings, t_dec, t_start,
-                   scaled(progress, work[1], 1.0))
+    result = _finish(btf, dec, parsed, storage, settings, t_dec, t_start,
+                     scaled(progress, work[1], 1.0))
+    ratio = result.metrics["compression_ratio"]
+    if ratio < 1.0:
+        what = f"eps={eps:g}" if eps is not None else f"ranks {ranks}"
+        warnings.warn(
+            f"the compressed BTF ({result.metrics['nbytes']:,} bytes) is larger than the raw "
+            f"8-bit data (ratio {ratio:.2f}:1): at {what} this data does not compress "
+            "(noise-like?); use a larger tolerance or smaller ranks", CompressionWarning,
+            stacklevel=2)
+    return result
 
 
 def tucker_ranks_for_ratio(btf: BTF, ratio: float = 25.0,

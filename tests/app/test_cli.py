@@ -225,3 +225,35 @@ def test_other_failures_exit_1_and_write_nothing(work):
     failed(r, 1, "InsufficientMemoryError")
     assert not dst.exists()
     assert not [p for p in work.iterdir() if p.name.startswith(".")]   # no temp files left
+
+
+# ---- hard inputs (stability, issue 10) ---------------------------------------------------
+
+
+def test_nan_btf_is_refused_with_its_location_and_nothing_is_written(work):
+    from ttcore.btf import BTF, Directions, save_imagestack
+
+    d = Directions([0, 30, 60], [0, 90, 180])
+    data = np.random.default_rng(0).random((6, 5, 3, 3, 3)).astype(np.float32)
+    data[1, 2, 0, 1, 1] = np.nan
+    stack = work / "nanstack"
+    save_imagestack(BTF(data, d, d, encoding="linear", name="nan"), stack, format="exr")
+    out = work / "nan.ttbtf"
+    err = failed(ttbtf("compress", str(stack), "-o", str(out)), 2, "NaN or Inf")
+    assert "x=1, y=2, c=0, v=1, l=1" in err
+    assert not out.exists() and not list(work.glob("nan.ttbtf*"))
+
+
+def test_noise_btf_warns_that_it_does_not_compress(work):
+    from ttcore.btf import BTF, bonn81, save_ubo2003
+
+    rng = np.random.default_rng(1)
+    noise = BTF(rng.integers(0, 256, (6, 6, 3, 81, 81), dtype=np.uint8), bonn81(), bonn81(),
+                name="noise")
+    src = work / "noise.zip"
+    save_ubo2003(noise, src, format="png")
+    r = ttbtf("compress", str(src), "-o", str(work / "noise.ttbtf"), "--eps", "0.05", "--json")
+    assert r.returncode == 0, r.stderr
+    warning = [line for line in r.stderr.splitlines() if line.startswith("ttbtf: warning:")]
+    assert warning and "does not compress" in warning[0], r.stderr
+    assert json.loads(r.stdout)["nbytes"] > noise.data.nbytes

@@ -4,8 +4,14 @@ import numpy as np
 import pytest
 
 from ttcore import Cancelled
-from ttcore._validate import (InsufficientMemoryError, check_array, check_eps, check_indices,
-                              check_memory, check_order)
+from ttcore._validate import (
+    InsufficientMemoryError,
+    check_array,
+    check_eps,
+    check_indices,
+    check_memory,
+    check_order,
+)
 from ttcore.metrics import psnr, psnr_from_relative_error, relative_error
 from ttcore.progress import report, scaled
 

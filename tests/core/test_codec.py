@@ -14,6 +14,9 @@ from ttcore import format as fmt
 from ttcore.btf import BTF, bonn81
 from ttcore.metrics import psnr, relative_error
 
+# tiny test BTFs are larger compressed than raw: that warning is tested on its own below
+pytestmark = pytest.mark.filterwarnings("ignore::ttcore.codec.CompressionWarning")
+
 
 def tiny_btf(rng: np.random.Generator, shape=(8, 8, 3, 9, 9), noise: float = 3.0) -> BTF:
     """A small structured 8-bit BTF: a few separable terms (texture x lighting) plus noise."""
@@ -327,3 +330,23 @@ def test_paper_shaped_tucker_ranks_for_a_ratio_or_a_psnr(textured):
     assert codec.compress(textured, "tucker", ranks=r30).metrics["psnr"] >= 30.0 - 0.05
     with pytest.raises(ValueError, match="out of reach"):
         codec.tucker_ranks_for_psnr(textured, -20.0)
+
+
+def test_nan_is_refused_with_the_first_location():
+    from ttcore.btf import BTF, bonn81
+
+    data = np.ones((4, 3, 3, 81, 81), np.float32)
+    data[2, 1, 0, 5, 7] = np.inf
+    where = r"1 NaN or Inf values \(first at x=2, y=1, c=0, v=5, l=7\)"
+    with pytest.raises(ValueError, match=where):
+        codec.compress(BTF(data, bonn81(), bonn81(), encoding="linear"), eps=0.1)
+
+
+def test_noise_warns_that_it_does_not_compress():
+    from ttcore.btf import BTF, bonn81
+
+    rng = np.random.default_rng(3)
+    noise = BTF(rng.integers(0, 256, (6, 6, 3, 81, 81), dtype=np.uint8), bonn81(), bonn81())
+    with pytest.warns(codec.CompressionWarning, match="does not compress"):
+        result = codec.compress(noise, eps=0.05)
+    assert result.metrics["compression_ratio"] < 1

@@ -138,7 +138,7 @@ def test_working_set_stays_within_the_plan(rng, monkeypatch, ranks):
 def test_refuses_up_front_when_memory_would_not_fit(btf_like, monkeypatch):
     monkeypatch.setenv("TTBTF_MAX_BYTES", "1000")
     calls = []
-    with pytest.raises(InsufficientMemoryError, match=r"needs about .* but only 1000 B may be used"):
+    with pytest.raises(InsufficientMemoryError, match=r"needs about .* only 1000 B may be used"):
         ttcore.tucker(btf_like, ranks=(4, 4, 3, 3, 3), progress=lambda f, m: calls.append(f))
     assert calls == []
 

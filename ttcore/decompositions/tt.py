@@ -48,8 +48,14 @@ import numpy as np
 import scipy.linalg
 from numpy.typing import ArrayLike, DTypeLike
 
-from .._validate import (ToleranceWarning, check_array, check_eps, check_indices, check_memory,
-                         check_order)
+from .._validate import (
+    ToleranceWarning,
+    check_array,
+    check_eps,
+    check_indices,
+    check_memory,
+    check_order,
+)
 from ..progress import ProgressCallback, report
 from .base import Decomposition, balance_powers_of_two, relative_difference
 
