@@ -377,6 +377,10 @@ def _truncate_fast(mat: _Matrix, norm2: float | None, rel: float, max_rank: int 
         u = np.ascontiguousarray(u, dtype=dtype)
         if r >= s:  # a complete orthonormal basis discards nothing (no float32 noise floor)
             kept = norm2
+        elif gdtype == np.float32:
+            # ||M||^2 - ||C||^2 cancels, and float32 leaves an uncertainty of up to a few
+            # per cent of a small budget: measure ||M - U C||^2 itself (one more pass)
+            kept = norm2 - _residual_energy(mat, u, c, gdtype, wide)
         discarded = max(0.0, norm2 - kept)
         if discarded <= allowance or capped or r >= s:
             break
@@ -396,6 +400,19 @@ def _truncate_fast(mat: _Matrix, norm2: float | None, rel: float, max_rank: int 
     method = ("gram32" if gdtype == np.float32 else "gram64") + ("r" if partial else "")
     return _Truncation(u, c, norm2, kept, capped and discarded > allowance, method,
                        same_values=gdtype == dtype and r < s)
+
+
+def _residual_energy(mat: _Matrix, u: np.ndarray, c: np.ndarray, gdtype: np.dtype,
+                     wide: bool) -> float:
+    """``||M - U C||_F^2`` block by block, accumulated in float64 (no cancellation)."""
+    total = 0.0
+    if wide:
+        for a, b, blk in mat.col_blocks(gdtype):
+            total += _sq_norm(blk - u @ c[:, a:b])
+    else:
+        for a, b, blk in mat.row_blocks(gdtype):
+            total += _sq_norm(blk - u[a:b] @ c)
+    return total
 
 
 def _orth_against(y: np.ndarray, q: np.ndarray | None) -> np.ndarray:
