@@ -492,9 +492,12 @@ def _truncate_rand(mat: _Matrix, norm2: float | None, rel: float, max_rank: int 
         r, capped = max_rank, True
     u = _orthonormalize(q @ ub[:, :r]) if gdtype == np.float32 else q @ ub[:, :r]
     c = (sb[:r, None] * vbt[:r]).astype(dtype)
+    u = np.ascontiguousarray(u, dtype=dtype)
     discarded = float(outside + np.sum(sb2[r:]))
+    if gdtype == np.float32:  # norm2 - captured cancels: measure the residual itself
+        discarded = _residual_energy(mat, u, c, gdtype, wide=True)
     report(progress, 1.0, f"{label}: rank {r}")
-    return _Truncation(np.ascontiguousarray(u, dtype=dtype), c, norm2,
+    return _Truncation(u, c, norm2,
                        max(0.0, norm2 - discarded), capped and discarded > allowance,
                        "rand32" if gdtype == np.float32 else "rand64", same_values=False)
 
@@ -666,6 +669,10 @@ def tt_svd(
     assert norm2 is not None
     report(progress, 1.0, "TT-SVD: done")
     error = math.sqrt(spent / norm2) if norm2 > 0 else 0.0
+    if not capped_any and error > eps:
+        warnings.warn(f"float rounding left the relative error at {error:.6g}, above "
+                      f"eps={eps:g}; compress with dtype=float64 for a strict bound",
+                      ToleranceWarning, stacklevel=2)
     if capped_any and error > eps:
         warnings.warn(f"max_rank={max_rank} binds: the achieved relative error {error:.4g} "
                       f"exceeds eps={eps:g}; raise max_rank to meet the tolerance",
