@@ -1,11 +1,125 @@
-"""The ttbtf desktop application (qtpy + PySide6, VTK through pyvistaqt)."""
+"""The ttbtf desktop application (qtpy + PySide6, VTK through pyvistaqt).
+
+``ttbtf-gui [PATH] [--screenshot OUT.png [--compress tt|tucker|both]]``
+"""
 
 from __future__ import annotations
 
+import argparse
+import logging
 import sys
+from typing import Any
+
+__all__ = ["build_parser", "main"]
+
+log = logging.getLogger(__name__)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``ttbtf-gui``."""
+    p = argparse.ArgumentParser(
+        prog="ttbtf-gui",
+        description="Explore a BTF, compress it with TT and Tucker (N-SVD), compare them.")
+    p.add_argument("path", nargs="?", help="BTF (UBO2003 zip/folder, image stack) or .ttbtf "
+                   "file to open; default: the built-in material")
+    p.add_argument("--screenshot", metavar="OUT.png",
+                   help="open, render, save a screenshot of the whole window and exit")
+    p.add_argument("--compress", choices=("tt", "tucker", "both"),
+                   help="with --screenshot: first run these jobs with the default settings")
+    p.add_argument("--size", type=int, default=None,
+                   help="texels per side of the built-in/synthetic material")
+    p.add_argument("--settings", metavar="FILE.ini", help="use this settings file")
+    p.add_argument("--timeout", type=float, default=600.0,
+                   help="with --screenshot: give up after this many seconds (exit 1)")
+    return p
+
+
+class _ScreenshotRun:
+    """Drives ``--screenshot``: wait for the dataset, the jobs and a frame, then grab."""
+
+    def __init__(self, window: Any, out: str, compress: str | None, app: Any) -> None:
+        self.window, self.out, self.compress, self.app = window, out, compress, app
+        self.code = 1
+        self.jobs: list[Any] = []
+        window.dataset_changed.connect(self._loaded)
+        window.error_shown.connect(self._failed)
+
+    def _loaded(self) -> None:
+        w = self.window
+        w.dataset_changed.disconnect(self._loaded)
+        if self.compress:
+            w.compression.set_method(self.compress)
+            self.jobs = w.run_jobs()
+            w.jobs.finished.connect(self._job_done)
+        else:
+            self._wait_frame()
+
+    def _job_done(self, _job: Any) -> None:
+        if not self.window.jobs.active():
+            self.window.jobs.finished.disconnect(self._job_done)
+            self._wait_frame()
+
+    def _wait_frame(self) -> None:
+        self.window.frame_shown.connect(self._grab)
+        self.window.request_frame()
+
+    def _grab(self) -> None:
+        from qtpy.QtCore import QTimer
+
+        self.window.frame_shown.disconnect(self._grab)
+        QTimer.singleShot(300, self._save)  # let the charts and the table settle
+
+    def _save(self) -> None:
+        self.app.processEvents()
+        self.window.scene.render()
+        ok = self.window.grab().save(self.out)
+        self.code = 0 if ok else 1
+        if not ok:
+            print(f"ttbtf-gui: cannot write {self.out}", file=sys.stderr)
+        self.window.close()
+
+    def _failed(self, message: str) -> None:
+        print(f"ttbtf-gui: {message}", file=sys.stderr)
+        self.code = 1
+        self.window.close()
 
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``ttbtf-gui``; returns the process exit code."""
-    print("ttbtf-gui: the desktop application is not built yet", file=sys.stderr)
-    return 1
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
+    from qtpy.QtCore import QTimer
+    from qtpy.QtWidgets import QApplication
+
+    from . import dialogs
+    from .settings import Settings
+    from .window import MainWindow
+
+    app = QApplication.instance() or QApplication(sys.argv[:1])
+    app.setApplicationName("ttbtf-gui")
+    app.setOrganizationName("ttbtf")
+    window = MainWindow(Settings(args.settings) if args.settings else None, size=args.size)
+    run = None
+    if args.screenshot:
+        dialogs.show_error = lambda parent, title, message: None  # reported on stderr instead
+        run = _ScreenshotRun(window, args.screenshot, args.compress, app)
+
+        def timeout() -> None:
+            print(f"ttbtf-gui: gave up after {args.timeout:.0f} s", file=sys.stderr)
+            window.jobs.cancel_all()
+            window._closed = False
+            dialogs.ask_yes_no = lambda *a: True
+            window.close()
+
+        QTimer.singleShot(int(args.timeout * 1000), timeout)
+    window.show()
+    if args.path:
+        window.open_path(args.path)
+    else:
+        window.open_default()
+    app.exec()
+    return run.code if run is not None else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

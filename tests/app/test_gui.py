@@ -1,0 +1,246 @@
+"""The desktop application driven as a user would, under Xvfb (pytest-qt + pytest-xvfb)."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import SIZE, TIMEOUT, open_default
+from qtpy.QtCore import QMimeData, QPointF, Qt, QUrl
+from qtpy.QtGui import QDropEvent
+
+from ttbtf_app.gui import dialogs
+from ttbtf_app.gui.jobs import CANCELLED, DONE
+
+
+def run_and_wait(qtbot, w, method: str, rows: int) -> None:
+    w.compression.set_method(method)
+    qtbot.mouseClick(w.compression.run, Qt.MouseButton.LeftButton)
+    qtbot.waitUntil(lambda: w.results_model.rowCount() == rows, timeout=TIMEOUT)
+    qtbot.waitUntil(lambda: not w.jobs.active(), timeout=TIMEOUT)
+
+
+def background_fraction(img: np.ndarray) -> float:
+    return float(np.mean(np.all(img >= 250, axis=2)))
+
+
+def test_window_shows_default_material_in_3d(qtbot, loaded):
+    w = loaded
+    assert w.dataset.shape[:2] == (SIZE, SIZE)
+    tex = w.scene.texture_image("original")
+    assert tex is not None and tex.shape[:2] == (SIZE, SIZE)
+    img = w.scene.slot_image("original")
+    # the textured plane covers a good part of its viewport and is not uniform
+    assert background_fraction(img) < 0.8
+    assert img.std() > 5
+    assert "Shape" in [label for label, _ in w.dataset.facts()]
+
+
+def test_tt_and_tucker_jobs_add_rows(qtbot, loaded):
+    w = loaded
+    run_and_wait(qtbot, w, "tt", 1)
+    run_and_wait(qtbot, w, "tucker", 2)
+    recs = w.results_model.records()
+    assert [r["method"] for r in recs] == ["tt", "tucker"]
+    assert all(r["psnr"] is not None and r["psnr"] > 10 for r in recs)
+    assert [j.state for j in w.jobs.jobs] == [DONE, DONE]
+    # both results reach the 3-D view, the charts and the error maps
+    qtbot.waitUntil(lambda: w.scene.texture_image("tucker") is not None, timeout=TIMEOUT)
+    assert w.scene.texture_image("tt") is not None
+    assert w.scene.texture_image("error") is not None
+    assert len(w.charts.ax_speed.lines) >= 2
+    # sorting by PSNR through the proxy keeps rows intact
+    w.table.sortByColumn(6, Qt.SortOrder.DescendingOrder)
+    top = w.results_proxy.mapToSource(w.results_proxy.index(0, 0)).row()
+    assert recs[top]["psnr"] == max(r["psnr"] for r in recs)
+
+
+def test_changing_the_light_changes_the_texture(qtbot, loaded):
+    w = loaded
+    before_tex = w.scene.texture_image("original").copy()
+    before = w.scene.slot_image("original")
+    picker = w.light_picker
+    target = 60  # a grazing light on the outer ring
+    with qtbot.waitSignal(w.frame_shown, timeout=TIMEOUT):
+        qtbot.mouseClick(picker, Qt.MouseButton.LeftButton,
+                         pos=picker.point_of(target).toPoint())
+    assert picker.index() == target
+    after_tex = w.scene.texture_image("original")
+    after = w.scene.slot_image("original")
+    assert not np.array_equal(before_tex, after_tex)
+    assert np.abs(after.astype(int) - before.astype(int)).mean() > 1  # pixels differ
+    assert after.std() > 2 and background_fraction(after) < 0.8  # not blank
+    # the keyboard steps too: Right moves along the ring
+    with qtbot.waitSignal(w.frame_shown, timeout=TIMEOUT):
+        qtbot.keyClick(picker, Qt.Key.Key_Right)
+    assert picker.index() == target + 1
+
+
+def test_cancel_a_running_job_leaves_no_row(qtbot, loaded, gate):
+    w = loaded
+    w.compression.set_method("tt")
+    qtbot.mouseClick(w.compression.run, Qt.MouseButton.LeftButton)
+    qtbot.waitUntil(gate.entered.is_set, timeout=TIMEOUT)
+    job = w.jobs.jobs[0]
+    row = w.jobs_panel.rows[0]
+    assert row.cancel.isEnabled()
+    qtbot.mouseClick(row.cancel, Qt.MouseButton.LeftButton)
+    gate.release.set()
+    qtbot.waitUntil(lambda: job.state == CANCELLED, timeout=TIMEOUT)
+    assert w.results_model.rowCount() == 0
+    assert "cancelled" in row.status.text()
+    assert not row.cancel.isEnabled()
+    assert w.errors == []
+
+
+def test_cancel_an_export_leaves_no_file(qtbot, loaded, gate, tmp_path, monkeypatch):
+    w = loaded
+    gate.armed = False
+    run_and_wait(qtbot, w, "tt", 1)
+    out = tmp_path / "out" / "cancelled.ttbtf"
+    out.parent.mkdir()
+    monkeypatch.setattr(dialogs, "get_save_path", lambda *a: str(out))
+    gate.armed = True
+    save = w.export_compressed()
+    qtbot.waitUntil(gate.entered.is_set, timeout=TIMEOUT)
+    w.jobs.cancel(save)
+    gate.release.set()
+    qtbot.waitUntil(lambda: save.state == CANCELLED, timeout=TIMEOUT)
+    assert list(out.parent.iterdir()) == []  # neither the file nor a temporary one
+
+
+def test_export_and_reopen_a_compressed_file(qtbot, loaded, tmp_path, monkeypatch):
+    w = loaded
+    run_and_wait(qtbot, w, "tt", 1)
+    path = tmp_path / "tt.ttbtf"
+    monkeypatch.setattr(dialogs, "get_save_path", lambda *a: str(path))
+    job = w.export_compressed()
+    qtbot.waitUntil(lambda: job.state == DONE, timeout=TIMEOUT)
+    assert path.is_file()
+    original = w.results_model.records()[0]
+
+    # drop the file on the window: it joins the session next to the original
+    mime = QMimeData()
+    mime.setUrls([QUrl.fromLocalFile(str(path))])
+    event = QDropEvent(QPointF(20, 20), Qt.DropAction.CopyAction, mime,
+                       Qt.MouseButton.LeftButton, Qt.KeyboardModifier.NoModifier)
+    with qtbot.waitSignal(w.dataset_changed, timeout=TIMEOUT):
+        w.dropEvent(event)
+    recs = w.results_model.records()
+    assert len(recs) == 2 and recs[1]["source"] == str(path)
+    assert recs[1]["method"] == original["method"]
+    assert recs[1]["psnr"] == pytest.approx(original["psnr"], rel=1e-6)
+    assert str(path) in w.settings.recent_files()
+    # the reopened result decodes the same slice
+    a = w.results_model.result(0).compressed.image(3, 5)
+    b = w.results_model.result(1).compressed.image(3, 5)
+    np.testing.assert_allclose(a, b, rtol=1e-3, atol=0.5)
+
+
+def test_open_a_corrupt_file_shows_the_error(qtbot, loaded, tmp_path):
+    w = loaded
+    bad = tmp_path / "broken.ttbtf"
+    bad.write_bytes(b"this is not a compressed BTF" * 10)
+    before = w.dataset
+    with qtbot.waitSignal(w.error_shown, timeout=TIMEOUT):
+        w.open_path(str(bad))
+    assert len(w.errors) == 1
+    title, message = w.errors[0]
+    assert title == "Cannot open file"
+    assert str(bad) in message and len(message) > len(str(bad)) + 5
+    assert w.dataset is before  # nothing half-opened
+    assert "Cannot open file" in w.statusBar().currentMessage()
+
+
+def test_close_with_a_job_running_asks_cancels_and_waits(qtbot, loaded, gate, monkeypatch):
+    w = loaded
+    asked = []
+    monkeypatch.setattr(dialogs, "ask_yes_no", lambda *a: asked.append(a) or False)
+    w.compression.set_method("both")
+    w.run_jobs()
+    qtbot.waitUntil(gate.entered.is_set, timeout=TIMEOUT)
+    assert len(w.jobs.active()) == 2
+    w.close()  # answered No: the window stays
+    assert len(asked) == 1 and w.isVisible()
+
+    def yes(*a):
+        asked.append(a)
+        gate.release.set()  # the worker may go on once the user has answered
+        return True
+
+    monkeypatch.setattr(dialogs, "ask_yes_no", yes)
+    w.close()
+    assert len(asked) == 2 and not w.isVisible()
+    assert all(j.cancel_requested for j in w.jobs.jobs)
+    qtbot.waitUntil(lambda: all(j.state == CANCELLED for j in w.jobs.jobs), timeout=TIMEOUT)
+    assert w.results_model.rowCount() == 0
+
+
+def test_settings_are_remembered(qtbot, make_window, settings):
+    w = make_window()
+    w.compression.set_method("tucker")
+    w.compression.set_eps(0.02)
+    w.mesh_combo.setCurrentIndex(w.mesh_combo.findData("sphere"))
+    w.light_picker.set_index(12)
+    w.close()
+    w2 = make_window(settings)
+    assert w2.compression.method.currentData() == "tucker"
+    assert w2.compression.eps() == pytest.approx(0.02)
+    assert w2.mesh_combo.currentData() == "sphere"
+    assert w2.scene.mesh_name == "sphere"
+    assert w2.light_picker.index() == 12
+
+
+def test_error_maps_follow_the_clicked_texel(qtbot, loaded):
+    w = loaded
+    with qtbot.waitSignal(w.angular_shown, timeout=TIMEOUT):
+        run_and_wait(qtbot, w, "tt", 1)
+    assert w._angular[0].shape == (81, 81)
+    assert "texel" in w._angular[1]
+    with qtbot.waitSignal(w.angular_shown, timeout=TIMEOUT):
+        w.error_maps.texel_clicked.emit(2, 3)
+    with qtbot.waitSignal(w.angular_shown, timeout=TIMEOUT):
+        w.error_maps.average.setChecked(True)
+    assert "averaged over" in w._angular[1]
+    assert w.error_maps.ax_spatial.images and w.error_maps.ax_angular.images
+    assert len(w.error_maps._cbars) == 2
+
+
+def test_exports_slice_chart_screenshot_and_csv(qtbot, loaded, tmp_path):
+    import OpenImageIO as oiio
+
+    w = loaded
+    run_and_wait(qtbot, w, "tt", 1)
+    for name in ("slice.png", "slice.exr"):
+        w.export_slice(str(tmp_path / name))
+        inp = oiio.ImageInput.open(str(tmp_path / name))
+        spec = inp.spec()
+        inp.close()
+        assert (spec.width, spec.height, spec.nchannels) == (SIZE, SIZE, 3)
+    w.export_chart(str(tmp_path / "charts.svg"))
+    assert (tmp_path / "charts.svg").read_text().lstrip().startswith("<?xml")
+    w.export_screenshot(str(tmp_path / "view.png"))
+    assert (tmp_path / "view.png").stat().st_size > 1000
+    w.export_csv(str(tmp_path / "results.csv"))
+    lines = (tmp_path / "results.csv").read_text().splitlines()
+    assert lines[0].startswith("label,method") and len(lines) == 2
+    assert w.errors == []
+
+
+def test_screenshot_hook(tmp_path):
+    out = tmp_path / "shot.png"
+    code = ("import sys; sys.path.insert(0, %r); import standin; standin.install(); "
+            "from ttbtf_app.gui import main; sys.exit(main(sys.argv[1:]))"
+            % str(Path(__file__).parent))
+    proc = subprocess.run([sys.executable, "-c", code, "--screenshot", str(out), "--compress",
+                           "tt", "--size", "8", "--settings", str(tmp_path / "s.ini")],
+                          capture_output=True, text=True, timeout=180,
+                          cwd=Path(__file__).parents[2])
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    from qtpy.QtGui import QImage
+
+    img = QImage(str(out))
+    assert img.width() > 800 and img.height() > 500

@@ -1,0 +1,135 @@
+"""Charts of compression results, drawn with matplotlib on a given Axes (no Qt).
+
+Shared by the desktop app and the command-line benchmarks. Each function takes an
+``Axes`` and a list of result records: dicts with at least ``method`` and the metric
+keys of ``ttcore.codec.CompressedBTF.metrics`` (``psnr``, ``nbytes``, ``t_random_ms``,
+``t_decompose_s``), plus ``ranks`` and ``label`` where available.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any, Literal
+
+import numpy as np
+
+__all__ = ["METHOD_STYLE", "SPEED_AXES", "rank_profile", "speed_accuracy"]
+
+#: Colour and marker per method, used consistently by every chart.
+METHOD_STYLE: dict[str, dict[str, Any]] = {
+    "tt": {"color": "#1f77b4", "marker": "o", "name": "TT"},
+    "tucker": {"color": "#d62728", "marker": "s", "name": "N-SVD (Tucker)"},
+}
+_OTHER = {"color": "#555555", "marker": "^", "name": "other"}
+
+#: x axes of :func:`speed_accuracy`: key -> (axis label, log scale)
+SPEED_AXES: dict[str, tuple[str, bool]] = {
+    "nbytes": ("compressed size (bytes)", True),
+    "t_random_ms": ("T_R: random access per texel (ms)", True),
+    "t_decompose_s": ("T_D: decomposition time (s)", True),
+}
+
+Record = Mapping[str, Any]
+
+
+def _style(method: str) -> dict[str, Any]:
+    return METHOD_STYLE.get(str(method), _OTHER)
+
+
+def _finite(v: Any) -> bool:
+    try:
+        return v is not None and bool(np.isfinite(float(v)))
+    except (TypeError, ValueError):
+        return False
+
+
+def speed_accuracy(ax: Any, results: Sequence[Record],
+                   x: Literal["nbytes", "t_random_ms", "t_decompose_s"] = "nbytes",
+                   highlight: Sequence[int] = ()) -> None:
+    """PSNR against size, T_R or T_D, one series per method (sorted along x).
+
+    Parameters
+    ----------
+    ax
+        A matplotlib Axes.
+    results
+        Result records (see the module docstring).
+    x
+        The record key on the x axis (see :data:`SPEED_AXES`).
+    highlight
+        Record ``id`` values drawn larger (the selected rows).
+    """
+    if x not in SPEED_AXES:
+        raise ValueError(f"x must be one of {', '.join(SPEED_AXES)}, got {x!r}")
+    label, log = SPEED_AXES[x]
+    ax.clear()
+    methods = sorted({str(r.get("method")) for r in results})
+    drawn = False
+    for m in methods:
+        rows = [r for r in results if str(r.get("method")) == m
+                and _finite(r.get(x)) and _finite(r.get("psnr")) and float(r[x]) > 0]
+        if not rows:
+            continue
+        rows.sort(key=lambda r: float(r[x]))
+        st = _style(m)
+        xs = [float(r[x]) for r in rows]
+        ys = [float(r["psnr"]) for r in rows]
+        ax.plot(xs, ys, linestyle="-", color=st["color"], marker=st["marker"],
+                markersize=5, label=st["name"], alpha=0.9)
+        hi = [(a, b) for a, b, r in zip(xs, ys, rows, strict=True) if r.get("id") in highlight]
+        if hi:
+            ax.plot(*zip(*hi, strict=True), linestyle="none", marker=st["marker"],
+                    markersize=11, markerfacecolor="none", markeredgecolor="black")
+        drawn = True
+    if log:
+        ax.set_xscale("log")
+    ax.set_xlabel(label)
+    ax.set_ylabel("PSNR (dB)")
+    ax.set_title(f"PSNR against {label.split(':')[0].split(' (')[0]}", fontsize=9)
+    ax.grid(True, which="both", alpha=0.3)
+    if drawn:
+        ax.legend(fontsize=8, loc="lower right")
+    else:
+        ax.text(0.5, 0.5, "no results yet", ha="center", va="center", transform=ax.transAxes,
+                color="gray")
+
+
+def rank_profile(ax: Any, results: Sequence[Record], axis_names: Sequence[str] = "xycvl"
+                 ) -> None:
+    """Ranks of each result: TT bond ranks (between modes) and Tucker ranks per mode.
+
+    TT results are drawn as lines over the bond positions 1..N-1 (labelled with the two
+    modes each bond joins, in the result's own ``order``); Tucker results as bars per
+    mode. ``axis_names`` is the canonical axis naming (x, y, c, v, l) of the BTF.
+    """
+    ax.clear()
+    any_drawn = False
+    tt = [r for r in results if str(r.get("method")) == "tt" and r.get("ranks")]
+    tk = [r for r in results if str(r.get("method")) == "tucker" and r.get("ranks")]
+    width = 0.8 / max(1, len(tk))
+    for k, r in enumerate(tk):
+        ranks = [int(v) for v in r["ranks"]]
+        pos = np.arange(len(ranks)) + (k - (len(tk) - 1) / 2) * width
+        ax.bar(pos, ranks, width=width * 0.9, color=_style("tucker")["color"],
+               alpha=0.35 + 0.65 * (k + 1) / len(tk), label=f"{r.get('label', 'Tucker')} modes")
+        any_drawn = True
+    for r in tt:
+        ranks = [int(v) for v in r["ranks"]]
+        inner = ranks[1:-1] if len(ranks) >= 3 and ranks[0] == 1 and ranks[-1] == 1 else ranks
+        pos = np.arange(len(inner)) + 0.5
+        ax.plot(pos, inner, marker="o", color=_style("tt")["color"], alpha=0.85,
+                label=f"{r.get('label', 'TT')} bonds ({r.get('order', '')})")
+        any_drawn = True
+    names = list(axis_names)
+    ax.set_xticks(np.arange(len(names)))
+    ax.set_xticklabels(names)
+    ax.set_xlabel("mode (bars: Tucker rank per mode; lines: TT rank between neighbours)")
+    ax.set_ylabel("rank")
+    ax.set_yscale("log")
+    ax.set_title("Rank profile", fontsize=9)
+    ax.grid(True, axis="y", alpha=0.3)
+    if any_drawn:
+        ax.legend(fontsize=7, loc="upper right")
+    else:
+        ax.text(0.5, 0.5, "no results yet", ha="center", va="center", transform=ax.transAxes,
+                color="gray")

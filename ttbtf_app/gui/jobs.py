@@ -1,0 +1,279 @@
+"""Background jobs: superqt generator workers with progress, ETA, cancellation and a queue.
+
+ttcore reports progress through a callback ``progress(fraction, message)`` and stops
+when the callback returns False. A job runs such a function in a superqt
+``GeneratorWorker`` (a QRunnable of the global thread pool): the generator yields at its
+start and end (cancellation points of the worker loop) and the callback in between both
+forwards progress as the worker's ``yielded`` signal and answers False once the user
+cancelled, so ttcore raises ``Cancelled`` and leaves nothing behind.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections import deque
+from collections.abc import Callable, Generator
+from dataclasses import dataclass
+from typing import Any
+
+from qtpy.QtCore import QObject, QThreadPool, Signal
+from superqt.utils import GeneratorWorker, WorkerBase, create_worker
+
+from ttcore import Cancelled
+
+__all__ = ["Job", "JobManager", "Task"]
+
+log = logging.getLogger(__name__)
+
+QUEUED, RUNNING, DONE, FAILED, CANCELLED = "queued", "running", "done", "failed", "cancelled"
+
+
+@dataclass
+class _Box:
+    worker: GeneratorWorker | None = None
+
+
+def _generator(fn: Callable[[Callable[[float, str], bool]], Any], box: _Box
+               ) -> Generator[tuple[float, str], None, Any]:
+    def progress(fraction: float, message: str) -> bool:
+        w = box.worker
+        if w is None or w.abort_requested:
+            return False
+        w.yielded.emit((float(fraction), str(message)))
+        return True
+
+    yield (0.0, "started")
+    value = fn(progress)
+    yield (1.0, "finishing")  # a cancel that arrived meanwhile still drops the result
+    return value
+
+
+class Job(QObject):
+    """One unit of background work, observable from the GUI thread.
+
+    Signals
+    -------
+    changed()
+        State, fraction or message changed.
+    """
+
+    changed = Signal()
+
+    def __init__(self, title: str, fn: Callable[[Callable[[float, str], bool]], Any],
+                 kind: str = "compress", parent: QObject | None = None) -> None:
+        super().__init__(parent)
+        self.title = title
+        self.kind = kind
+        self.fn = fn
+        self.state = QUEUED
+        self.fraction = 0.0
+        self.message = "queued"
+        self.error: BaseException | None = None
+        self.value: Any = None
+        self.started_at: float | None = None
+        self.finished_at: float | None = None
+        self.cancel_requested = False
+        self.worker: GeneratorWorker | None = None
+
+    @property
+    def active(self) -> bool:
+        return self.state in (QUEUED, RUNNING)
+
+    @property
+    def elapsed(self) -> float:
+        if self.started_at is None:
+            return 0.0
+        return (self.finished_at or time.perf_counter()) - self.started_at
+
+    def eta(self) -> float | None:
+        """Seconds left, extrapolated from the progress so far (None while unknown)."""
+        if self.state != RUNNING or self.fraction < 0.02:
+            return None
+        return self.elapsed * (1 - self.fraction) / self.fraction
+
+    def cancel(self) -> None:
+        """Ask the job to stop; a queued job is dropped at once."""
+        if not self.active:
+            return
+        self.cancel_requested = True
+        if self.worker is not None:
+            self.worker.quit()
+            self.message = "cancelling..."
+        self.changed.emit()
+
+    # slots (run on the GUI thread: Job is a QObject living there)
+    def _on_yielded(self, value: tuple[float, str]) -> None:
+        self.fraction, self.message = value
+        self.changed.emit()
+
+    def _on_returned(self, value: Any) -> None:
+        self.value = value
+
+    def _on_errored(self, exc: BaseException) -> None:
+        self.error = exc
+
+
+class JobManager(QObject):
+    """A queue of jobs run ``max_parallel`` at a time.
+
+    Signals
+    -------
+    added(Job), finished(Job)
+        A job was submitted / reached a final state (done, failed or cancelled).
+    """
+
+    added = Signal(object)
+    finished = Signal(object)
+
+    def __init__(self, max_parallel: int = 1, parent: QObject | None = None) -> None:
+        super().__init__(parent)
+        self.max_parallel = max_parallel
+        self.jobs: list[Job] = []
+        self._queue: deque[Job] = deque()
+
+    def submit(self, title: str, fn: Callable[[Callable[[float, str], bool]], Any],
+               kind: str = "compress") -> Job:
+        """Queue ``fn(progress)``; it starts when a slot is free."""
+        job = Job(title, fn, kind, parent=self)
+        self.jobs.append(job)
+        self._queue.append(job)
+        self.added.emit(job)
+        self._pump()
+        return job
+
+    def running(self) -> list[Job]:
+        return [j for j in self.jobs if j.state == RUNNING]
+
+    def active(self) -> list[Job]:
+        return [j for j in self.jobs if j.active]
+
+    def cancel(self, job: Job) -> None:
+        if job.state == QUEUED:
+            self._queue.remove(job)
+            job.cancel_requested = True
+            self._finish(job, CANCELLED)
+        else:
+            job.cancel()
+
+    def cancel_all(self) -> None:
+        for job in list(self._queue):
+            self.cancel(job)
+        for job in self.running():
+            job.cancel()
+
+    def clear_finished(self) -> None:
+        self.jobs = [j for j in self.jobs if j.active]
+
+    def wait(self, msecs: int) -> bool:
+        """Block until every started worker returned (at most ``msecs``); True if all did."""
+        return wait_for_workers(msecs)
+
+    # ---- internals ---------------------------------------------------------------------
+    def _pump(self) -> None:
+        while self._queue and len(self.running()) < self.max_parallel:
+            job = self._queue.popleft()
+            self._start(job)
+
+    def _start(self, job: Job) -> None:
+        box = _Box()
+        worker = create_worker(_generator, job.fn, box, _start_thread=False,
+                               _ignore_errors=True)
+        box.worker = worker
+        job.worker = worker
+        worker.yielded.connect(job._on_yielded)
+        worker.returned.connect(job._on_returned)
+        worker.errored.connect(job._on_errored)
+        worker.finished.connect(lambda j=job: self._on_worker_finished(j))
+        job.state, job.message, job.started_at = RUNNING, "starting", time.perf_counter()
+        job.changed.emit()
+        worker.start()
+
+    def _on_worker_finished(self, job: Job) -> None:
+        job.worker = None
+        if job.cancel_requested or isinstance(job.error, Cancelled):
+            state = CANCELLED
+            job.value = None
+        elif job.error is not None:
+            state = FAILED
+            log.warning("job %r failed: %s", job.title, job.error)
+        else:
+            state = DONE
+        self._finish(job, state)
+        self._pump()
+
+    def _finish(self, job: Job, state: str) -> None:
+        job.state = state
+        job.finished_at = time.perf_counter()
+        if state == DONE:
+            job.fraction, job.message = 1.0, f"done in {job.elapsed:.1f} s"
+        elif state == CANCELLED:
+            job.message = "cancelled"
+        else:
+            job.message = f"failed: {job.error}"
+        job.changed.emit()
+        self.finished.emit(job)
+
+
+class Task(QObject):
+    """Short view work (decoding slices, error maps) where a newer request supersedes older.
+
+    ``request(fn, on_done)`` runs ``fn()`` in the thread pool and calls ``on_done(value)``
+    on the GUI thread only if no newer request was made meanwhile.
+
+    Signals
+    -------
+    done(object)
+        Emitted with the value of the latest request after ``on_done`` ran.
+    failed(str)
+        The latest request raised; the message says what went wrong.
+    """
+
+    done = Signal(object)
+    failed = Signal(str)
+
+    def __init__(self, parent: QObject | None = None) -> None:
+        super().__init__(parent)
+        self._token = 0
+        self._workers: set[Any] = set()
+
+    @property
+    def busy(self) -> bool:
+        return bool(self._workers)
+
+    def request(self, fn: Callable[[], Any], on_done: Callable[[Any], None],
+                on_error: Callable[[str], None] | None = None) -> None:
+        """Run ``fn`` in the pool; ``on_done(value)`` or ``on_error(message)`` if still latest."""
+        self._token += 1
+        token = self._token
+        worker = create_worker(fn, _start_thread=False, _ignore_errors=True)
+        self._workers.add(worker)
+        worker.returned.connect(lambda v, t=token: self._returned(t, v, on_done))
+        worker.errored.connect(lambda e, t=token: self._errored(t, e, on_error))
+        worker.finished.connect(lambda w=worker: self._workers.discard(w))
+        worker.start()
+
+    def _returned(self, token: int, value: Any, on_done: Callable[[Any], None]) -> None:
+        if token == self._token:
+            on_done(value)
+            self.done.emit(value)
+
+    def _errored(self, token: int, exc: BaseException,
+                 on_error: Callable[[str], None] | None) -> None:
+        log.warning("view task failed: %s", exc)
+        if token == self._token:
+            message = str(exc) or type(exc).__name__
+            if on_error is not None:
+                on_error(message)
+            else:
+                self.failed.emit(message)
+
+
+def wait_for_workers(msecs: int) -> bool:
+    """Wait for every superqt worker of the global pool (at most ``msecs``)."""
+    return bool(QThreadPool.globalInstance().waitForDone(msecs))
+
+
+def live_workers() -> int:
+    """superqt workers started and not finished (for leak checks)."""
+    return len(WorkerBase._worker_set)

@@ -1,0 +1,147 @@
+"""The results table: one row per compressed BTF, sortable, filterable, exportable as CSV."""
+
+from __future__ import annotations
+
+import csv
+import os
+from typing import Any
+
+from qtpy.QtCore import QAbstractTableModel, QModelIndex, QSortFilterProxyModel, Qt
+
+from ..session import Result
+
+__all__ = ["COLUMNS", "ResultsModel", "ResultsProxy", "write_csv"]
+
+# (key, header, tooltip, format)
+COLUMNS: tuple[tuple[str, str, str, str], ...] = (
+    ("label", "Method", "TT, Tucker (N-SVD), or TT(1)/TT(2) matched to a Tucker result", "{}"),
+    ("order", "Order", "Mode order the decomposition used", "{}"),
+    ("setting", "Tolerance / ranks", "Requested relative error, or fixed ranks", "{}"),
+    ("ranks", "Ranks", "TT bond ranks or Tucker ranks per mode", "{}"),
+    ("nbytes", "Size (KB)", "Stored coefficients (16-bit unless chosen otherwise)", "{:.1f}"),
+    ("compression_ratio", "Ratio", "Raw 8-bit size / compressed size", "{:.1f}"),
+    ("psnr", "PSNR (dB)", "20 log10(peak / RMSE) over all values", "{:.2f}"),
+    ("relative_error", "Rel. error", "||A - A~|| / ||A||", "{:.4f}"),
+    ("t_decompose_s", "T_D (s)", "Time to compress", "{:.2f}"),
+    ("t_random_ms", "T_R (ms)", "Mean time to decode one texel (3 colours) at random", "{:.4f}"),
+    ("ops_per_texel", "Ops", "Floating-point operations per decoded texel", "{:.0f}"),
+)
+SORT_ROLE = Qt.ItemDataRole.UserRole + 1
+
+
+def _cell(rec: dict[str, Any], key: str) -> Any:
+    if key == "setting":
+        return "eps {:g}".format(rec["eps"]) if rec.get("eps") is not None else "fixed ranks"
+    if key == "ranks":
+        return "x".join(str(r) for r in rec.get("ranks") or ())
+    if key == "nbytes":
+        return None if rec.get("nbytes") is None else rec["nbytes"] / 1024
+    return rec.get(key)
+
+
+class ResultsModel(QAbstractTableModel):
+    """Holds :class:`~ttbtf_app.session.Result` objects in the order they arrived."""
+
+    def __init__(self, parent: Any = None) -> None:
+        super().__init__(parent)
+        self._results: list[Result] = []
+        self._records: list[dict[str, Any]] = []
+
+    # ---- data ------------------------------------------------------------------------
+    def add(self, results: list[Result]) -> None:
+        if not results:
+            return
+        n = len(self._results)
+        self.beginInsertRows(QModelIndex(), n, n + len(results) - 1)
+        self._results += results
+        self._records += [r.record() for r in results]
+        self.endInsertRows()
+
+    def clear(self) -> None:
+        self.beginResetModel()
+        self._results, self._records = [], []
+        self.endResetModel()
+
+    def result(self, row: int) -> Result:
+        return self._results[row]
+
+    def results(self) -> list[Result]:
+        return list(self._results)
+
+    def records(self) -> list[dict[str, Any]]:
+        return [dict(r) for r in self._records]
+
+    # ---- Qt model --------------------------------------------------------------------
+    def rowCount(self, parent: QModelIndex = QModelIndex()) -> int:  # noqa: B008, N802
+        return 0 if parent.isValid() else len(self._results)
+
+    def columnCount(self, parent: QModelIndex = QModelIndex()) -> int:  # noqa: B008, N802
+        return 0 if parent.isValid() else len(COLUMNS)
+
+    def data(self, index: QModelIndex, role: int = Qt.ItemDataRole.DisplayRole) -> Any:
+        if not index.isValid():
+            return None
+        rec = self._records[index.row()]
+        key, _, tip, fmt = COLUMNS[index.column()]
+        value = _cell(rec, key)
+        if role == Qt.ItemDataRole.DisplayRole:
+            if value is None:
+                return "-"
+            return fmt.format(value) if isinstance(value, (int, float)) else str(value)
+        if role == SORT_ROLE:
+            return value if value is not None else float("-inf")
+        if role == Qt.ItemDataRole.ToolTipRole:
+            where = "" if rec.get("source") == "session" else f"\nfrom {rec.get('source')}"
+            return f"{tip}{where}"
+        if role == Qt.ItemDataRole.TextAlignmentRole and isinstance(value, (int, float)):
+            return int(Qt.AlignmentFlag.AlignRight | Qt.AlignmentFlag.AlignVCenter)
+        return None
+
+    def headerData(self, section: int, orientation: Qt.Orientation,  # noqa: N802
+                   role: int = Qt.ItemDataRole.DisplayRole) -> Any:
+        if orientation != Qt.Orientation.Horizontal:
+            return None
+        if role == Qt.ItemDataRole.DisplayRole:
+            return COLUMNS[section][1]
+        if role == Qt.ItemDataRole.ToolTipRole:
+            return COLUMNS[section][2]
+        return None
+
+
+class ResultsProxy(QSortFilterProxyModel):
+    """Sorts numerically (by :data:`SORT_ROLE`) and filters by method text."""
+
+    def __init__(self, parent: Any = None) -> None:
+        super().__init__(parent)
+        self.setSortRole(SORT_ROLE)
+        self.setFilterKeyColumn(0)
+        self.setFilterCaseSensitivity(Qt.CaseSensitivity.CaseInsensitive)
+
+    def lessThan(self, left: QModelIndex, right: QModelIndex) -> bool:  # noqa: N802
+        a, b = left.data(SORT_ROLE), right.data(SORT_ROLE)
+        try:
+            return bool(a < b)
+        except TypeError:
+            return str(a) < str(b)
+
+
+CSV_FIELDS = ("label", "method", "order", "eps", "ranks", "nbytes", "compression_ratio",
+              "psnr", "relative_error", "t_decompose_s", "t_random_ms", "ops_per_texel",
+              "source")
+
+
+def write_csv(path: str | os.PathLike[str], records: list[dict[str, Any]]) -> None:
+    """Write result records as CSV (ranks joined with 'x'), atomically."""
+    tmp = os.fspath(path) + ".part"
+    try:
+        with open(tmp, "w", newline="", encoding="utf-8") as f:
+            w = csv.DictWriter(f, fieldnames=CSV_FIELDS, extrasaction="ignore")
+            w.writeheader()
+            for rec in records:
+                row = dict(rec)
+                row["ranks"] = "x".join(str(r) for r in rec.get("ranks") or ())
+                w.writerow(row)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)

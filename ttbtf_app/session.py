@@ -1,0 +1,269 @@
+"""What the desktop app works on, free of Qt: the open dataset, results and derived images.
+
+Everything here uses ttcore's public API only and runs in worker threads or in tests
+without a display. The GUI turns these arrays into textures, tables and charts.
+"""
+
+from __future__ import annotations
+
+import itertools
+import logging
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+
+import ttcore
+from ttcore.btf import AXES, BTF
+
+__all__ = ["AXES", "Dataset", "JobSpec", "Result", "angular_error", "display_rgb",
+           "open_path", "spatial_error"]
+
+log = logging.getLogger(__name__)
+
+Method = Literal["tt", "tucker"]
+COMPRESSED_SUFFIXES = (".ttbtf",)
+_ids = itertools.count(1)
+
+
+@dataclass(eq=False)
+class Result:
+    """One compressed BTF in the session (a row of the results table)."""
+
+    compressed: Any  # ttcore.codec.CompressedBTF
+    label: str = ""
+    source: str = "session"  # "session" or the file it was opened from
+    id: int = field(default_factory=lambda: next(_ids))
+
+    @property
+    def method(self) -> str:
+        return str(self.compressed.method)
+
+    @property
+    def ranks(self) -> tuple[int, ...]:
+        return tuple(int(r) for r in self.compressed.decomposition.ranks)
+
+    @property
+    def order(self) -> tuple[str, ...]:
+        return tuple(AXES[i] if isinstance(i, (int, np.integer)) else str(i)
+                     for i in self.compressed.order)
+
+    def record(self) -> dict[str, Any]:
+        """The flat dict the table, the CSV export and the charts use."""
+        m = dict(self.compressed.metrics)
+        s = dict(self.compressed.settings or {})
+        eps = s.get("eps")
+        return {
+            "id": self.id,
+            "label": self.label or self.method.upper(),
+            "method": self.method,
+            "order": "".join(self.order),
+            "eps": None if eps is None else float(eps),
+            "ranks": self.ranks,
+            "nbytes": _num(m.get("nbytes")),
+            "compression_ratio": _num(m.get("compression_ratio")),
+            "psnr": _num(m.get("psnr")),
+            "relative_error": _num(m.get("relative_error")),
+            "t_decompose_s": _num(m.get("t_decompose_s")),
+            "t_random_ms": _num(m.get("t_random_ms")),
+            "ops_per_texel": _num(m.get("ops_per_texel")),
+            "source": self.source,
+        }
+
+
+def _num(v: Any) -> float | None:
+    try:
+        return None if v is None else float(v)
+    except (TypeError, ValueError):
+        return None
+
+
+@dataclass
+class Dataset:
+    """The dataset the window shows: an original BTF, or only a compressed file's metadata."""
+
+    name: str
+    shape: tuple[int, int, int, int, int]
+    views: Any
+    lights: Any
+    encoding: str
+    btf: BTF | None = None
+    path: str | None = None
+
+    @classmethod
+    def from_btf(cls, btf: BTF, path: str | None = None) -> Dataset:
+        return cls(btf.name, btf.shape, btf.views, btf.lights, btf.encoding, btf, path)
+
+    @classmethod
+    def from_compressed(cls, c: Any, path: str | None = None) -> Dataset:
+        return cls(str(c.name), tuple(int(s) for s in c.shape), c.views, c.lights,
+                   str(c.encoding), None, path)
+
+    @property
+    def peak(self) -> float:
+        return self.btf.peak if self.btf is not None else 255.0
+
+    def facts(self) -> list[tuple[str, str]]:
+        """(label, value) lines for the dataset panel."""
+        X, Y, C, V, L = self.shape
+        raw = X * Y * C * V * L
+        dtype = str(self.btf.data.dtype) if self.btf is not None else "compressed only"
+        return [
+            ("Name", self.name),
+            ("Shape", f"{X} x {Y} x {C} x {V} x {L} (x, y, c, v, l)"),
+            ("Values", f"{raw:,}"),
+            ("Size", _bytes(raw * (self.btf.data.itemsize if self.btf is not None else 1))),
+            ("Storage", dtype),
+            ("Encoding", self.encoding),
+            ("Directions", f"{V} views, {L} lights, theta up to "
+                           f"{max(self.views.theta.max(), self.lights.theta.max()):.0f} deg"),
+            ("Source", self.path or "built-in"),
+        ]
+
+
+def _bytes(n: float) -> str:
+    for unit in ("B", "KB", "MB", "GB"):
+        if n < 1024 or unit == "GB":
+            return f"{n:.0f} {unit}" if unit == "B" else f"{n:.1f} {unit}"
+        n /= 1024
+    return f"{n:.1f} GB"
+
+
+def open_path(path: str | os.PathLike[str]) -> tuple[Dataset, list[Result]]:
+    """Open a BTF (UBO2003 zip/folder, image stack) or a compressed ``.ttbtf`` file.
+
+    Returns
+    -------
+    (Dataset, results)
+        For a compressed file the dataset carries no original and ``results`` holds the file.
+
+    Raises
+    ------
+    FileNotFoundError, ValueError
+        With a message naming the file and what was wrong (ttcore's own errors).
+    """
+    p = Path(path)
+    if not p.exists():
+        raise FileNotFoundError(f"{p}: no such file or folder")
+    if p.suffix.lower() in COMPRESSED_SUFFIXES:
+        from ttcore import format as tformat
+
+        c = tformat.load(p)
+        return Dataset.from_compressed(c, str(p)), [Result(c, source=str(p))]
+    from ttcore import btf as tbtf
+
+    return Dataset.from_btf(tbtf.load(p), str(p)), []
+
+
+def default_dataset(size: int) -> Dataset:
+    """The built-in default material at ``size`` x ``size`` texels."""
+    from ttcore import btf as tbtf
+
+    return Dataset.from_btf(tbtf.default(size=size))
+
+
+def synthetic_dataset(name: str, size: int, progress: ttcore.ProgressCallback | None = None
+                      ) -> Dataset:
+    """A material of ttcore's synthetic library."""
+    from ttcore import btf as tbtf
+
+    return Dataset.from_btf(tbtf.synthetic(name, size=size, progress=progress))
+
+
+def materials() -> list[str]:
+    """Names of ttcore's synthetic materials."""
+    from ttcore import btf as tbtf
+
+    return list(tbtf.materials())
+
+
+@dataclass(frozen=True)
+class JobSpec:
+    """A compression job as the user set it up."""
+
+    method: Method
+    eps: float | None = 0.05
+    ranks: tuple[int, ...] | None = None
+    order: tuple[str, ...] | str | None = None  # axis names, "auto" or None (paper's default)
+    storage: str = "float16"
+    match_tt: bool = False  # Tucker only: also compute TT(1)/TT(2) matched to it
+
+    def describe(self) -> str:
+        what = self.method.upper() if self.method == "tt" else "Tucker"
+        tol = f"ranks {'x'.join(map(str, self.ranks))}" if self.ranks else f"eps {self.eps:g}"
+        order = self.order if isinstance(self.order, str) else "".join(self.order or AXES)
+        extra = " + TT(1)/TT(2)" if self.match_tt and self.method == "tucker" else ""
+        return f"{what} {tol}, order {order}{extra}"
+
+
+def run_job(btf: BTF, spec: JobSpec, progress: ttcore.ProgressCallback) -> list[Result]:
+    """Run ``spec`` on ``btf`` (in a worker thread); raises ``ttcore.Cancelled`` on request."""
+    from ttcore import codec
+    from ttcore.progress import scaled
+
+    order: Any = spec.order
+    if isinstance(order, tuple):
+        order = list(order)
+    share = 0.5 if spec.match_tt and spec.method == "tucker" else 1.0
+    c = codec.compress(btf, method=spec.method, eps=spec.eps if spec.ranks is None else None,
+                       ranks=spec.ranks, order=order, storage=spec.storage,
+                       progress=scaled(progress, 0.0, share))
+    out = [Result(c, label=spec.method.upper() if spec.method == "tt" else "Tucker")]
+    if share < 1.0:
+        tt1, tt2 = codec.match_tucker(btf, c, progress=scaled(progress, share, 1.0))
+        out += [Result(tt1, label="TT(1)"), Result(tt2, label="TT(2)")]
+    return out
+
+
+# ---- images ---------------------------------------------------------------------------
+
+def display_rgb(image: np.ndarray, encoding: str, peak: float = 255.0) -> np.ndarray:
+    """A (Y, X, C) slice as displayable uint8 RGB (sRGB data as is; linear data gamma 2.2)."""
+    a = np.asarray(image, dtype=np.float32)
+    if encoding == "linear":
+        a = 255.0 * np.clip(a / max(peak, 1e-12), 0, 1) ** (1 / 2.2)
+    a = np.clip(a + 0.5, 0, 255).astype(np.uint8)
+    if a.shape[2] == 1:
+        a = np.repeat(a, 3, axis=2)
+    return np.ascontiguousarray(a[:, :, :3])
+
+
+def original_image(btf: BTF, v: int, l: int) -> np.ndarray:  # noqa: E741
+    """The original (Y, X, C) slice as float32."""
+    return np.asarray(btf.image(v, l), dtype=np.float32)
+
+
+def spatial_error(reference: np.ndarray, approx: np.ndarray) -> np.ndarray:
+    """Per-texel RMS error over colours of two (Y, X, C) slices, (Y, X) float32."""
+    d = np.asarray(approx, np.float32) - np.asarray(reference, np.float32)
+    return np.sqrt(np.mean(d * d, axis=2))
+
+
+def angular_error(btf: BTF, compressed: Any, texels: np.ndarray) -> np.ndarray:
+    """RMS error over colours (and the given texels) for every (view, light): (V, L).
+
+    Parameters
+    ----------
+    texels
+        ``(M, 2)`` (x, y) texel indices; the result is the RMS over all of them.
+    """
+    X, Y, C, V, L = btf.shape
+    t = np.asarray(texels, dtype=np.intp).reshape(-1, 2)
+    vv, ll = np.meshgrid(np.arange(V), np.arange(L), indexing="ij")
+    total = np.zeros((V, L), dtype=np.float64)
+    for x, y in t:
+        q = np.column_stack([np.full(V * L, x), np.full(V * L, y), vv.ravel(), ll.ravel()])
+        dec = np.asarray(compressed.texels(q), dtype=np.float64).reshape(V, L, C)
+        ref = np.asarray(btf.data[x, y], dtype=np.float64).transpose(1, 2, 0)  # (V, L, C)
+        total += np.mean((dec - ref) ** 2, axis=2)
+    return np.sqrt(total / len(t)).astype(np.float32)
+
+
+def sample_texels(shape: tuple[int, ...], count: int, seed: int = 0) -> np.ndarray:
+    """``count`` distinct random (x, y) texels (all of them if there are fewer)."""
+    X, Y = shape[0], shape[1]
+    n = min(count, X * Y)
+    flat = np.random.default_rng(seed).choice(X * Y, size=n, replace=False)
+    return np.column_stack([flat // Y, flat % Y])
