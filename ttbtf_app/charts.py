@@ -123,10 +123,10 @@ def rank_profile(ax: Any, results: Sequence[Record], axis_names: Sequence[str] =
     names = list(axis_names)
     ax.set_xticks(np.arange(len(names)))
     ax.set_xticklabels(names)
-    ax.set_xlabel("mode (bars: Tucker rank per mode; lines: TT rank between neighbours)")
+    ax.set_xlabel("mode")
     ax.set_ylabel("rank")
     ax.set_yscale("log")
-    ax.set_title("Rank profile", fontsize=9)
+    ax.set_title("Rank profile (bars: Tucker per mode; lines: TT bonds)", fontsize=9)
     ax.grid(True, axis="y", alpha=0.3)
     if any_drawn:
         ax.legend(fontsize=7, loc="upper right")

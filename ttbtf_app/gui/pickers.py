@@ -41,6 +41,7 @@ class DirectionPicker(QWidget):
         self.set_directions(directions)
         self.setFocusPolicy(Qt.FocusPolicy.StrongFocus)
         self.setMinimumSize(140, 150)
+        self.setMaximumHeight(260)
         self.setSizePolicy(QSizePolicy.Policy.Expanding, QSizePolicy.Policy.Preferred)
         self._update_tooltip()
 
@@ -98,7 +99,7 @@ class DirectionPicker(QWidget):
     def _disk(self) -> tuple[QPointF, float]:
         top = 18.0
         side = max(10.0, min(self.width(), self.height() - top) - 12.0)
-        centre = QPointF(self.width() / 2, top + (self.height() - top) / 2)
+        centre = QPointF(self.width() / 2, top + 6 + side / 2)
         return centre, side / 2
 
     def point_of(self, index: int) -> QPointF:

@@ -117,6 +117,7 @@ class Scene:
         self._actors: dict[str, Any] = {}
         self._texts: dict[str, Any] = {}
         self._layout: str = "compare"
+        self._mesh_name = "plane"
         self.on_rendered: Callable[[], None] | None = None
         plotter.set_background("white")
         for k, slot in enumerate(SLOTS):
@@ -163,6 +164,7 @@ class Scene:
             else:
                 ren.SetViewport(0.0, 0.0, 0.001, 0.001)
                 ren.SetDraw(False)
+        self.fit_camera()
         self.render()
 
     def set_texture(self, slot: str, rgb: np.ndarray | None, caption: str = "") -> None:
@@ -249,6 +251,13 @@ class Scene:
             cam.position, cam.focal_point, cam.up = (0, -1.3, 1.7), (0, 0, -0.15), (0, 0, 1)
         else:
             cam.position, cam.focal_point, cam.up = (0, -2.2, 0.9), (0, 0, 0), (0, 0, 1)
-        self.plotter.renderer.reset_camera()
-        cam.zoom(0.8 if self._mesh_name == "plane" else 1.0)
-        self.plotter.renderer.reset_camera_clipping_range()
+        self.fit_camera()
+
+    def fit_camera(self) -> None:
+        """Fit the mesh into its viewport (VTK accounts for narrow viewports), keeping the angle."""
+        ren = self.plotter.renderers[0]
+        ren.reset_camera()
+        # the bounding sphere VTK fits is larger than these shapes' outlines
+        ren.camera.Dolly({"sphere": 1.45, "cylinder": 1.15, "cloth": 1.15}.get(self._mesh_name,
+                                                                              1.1))
+        ren.reset_camera_clipping_range()

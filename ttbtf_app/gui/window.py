@@ -67,7 +67,9 @@ def _frame(btf: Any, slots: dict[str, Result | None], current: Result | None,
         decoded[r.id] = img
         out["rgb"][slot] = ses.display_rgb(img, encoding, peak)
         rec = r.record()
-        out["captions"][slot] = f"{rec['label']}  {_fmt(rec['psnr'], '{:.1f} dB')}"
+        name = "" if rec["label"] in ("TT", "Tucker") else f"{rec['label']}: "
+        kb = _fmt(None if rec["nbytes"] is None else rec["nbytes"] / 1024, "{:.0f} KB")
+        out["captions"][slot] = f"{name}{_fmt(rec['psnr'], '{:.1f} dB')}, {kb}"
     if current is not None and ref is not None:
         img = decoded.get(current.id)
         if img is None:
@@ -77,7 +79,7 @@ def _frame(btf: Any, slots: dict[str, Result | None], current: Result | None,
         vmax = float(err.max()) if err.max() > 0 else 1.0
         cmap = matplotlib.colormaps["inferno"]
         out["rgb"]["error"] = (cmap(err / vmax)[:, :, :3] * 255 + 0.5).astype(np.uint8)
-        out["captions"]["error"] = f"{current.record()['label']}: RMS 0..{vmax:.1f}"
+        out["captions"]["error"] = f"{current.record()['label']}, RMS 0 - {vmax:.1f}"
         out["error_vmax"] = vmax
     return out
 
@@ -164,7 +166,7 @@ class MainWindow(QMainWindow):
         self.plotter.setToolTip("3-D view: drag to orbit, wheel to zoom; the cameras are linked")
         vl.addWidget(self.plotter, 1)
         self.scene = Scene(self.plotter)
-        self.scene.on_rendered = None
+        self.plotter.installEventFilter(self)
         self.mesh_combo.currentIndexChanged.connect(
             lambda _i: self.scene.set_mesh(self.mesh_combo.currentData()))
         self.layout_combo.currentIndexChanged.connect(
@@ -193,8 +195,7 @@ class MainWindow(QMainWindow):
         self.table.setSortingEnabled(True)
         self.table.setSelectionBehavior(QAbstractItemView.SelectionBehavior.SelectRows)
         self.table.setSelectionMode(QAbstractItemView.SelectionMode.ExtendedSelection)
-        self.table.horizontalHeader().setSectionResizeMode(QHeaderView.ResizeMode.
-                                                           ResizeToContents)
+        self.table.horizontalHeader().setSectionResizeMode(QHeaderView.ResizeMode.Interactive)
         self.table.setToolTip("One row per result; select rows to show them in the views")
         tl.addWidget(self.table, 1)
         self.filter.textChanged.connect(self.results_proxy.setFilterFixedString)
@@ -236,6 +237,7 @@ class MainWindow(QMainWindow):
         self.light_picker = DirectionPicker("Light", d81, colour="#ff7f0e")
         pl.addWidget(self.view_picker)
         pl.addWidget(self.light_picker)
+        pl.setAlignment(Qt.AlignmentFlag.AlignTop)
         self.view_picker.changed.connect(lambda _i: self.request_frame())
         self.light_picker.changed.connect(lambda _i: self.request_frame())
         self._dock("Directions", pick, Qt.DockWidgetArea.LeftDockWidgetArea)
@@ -341,6 +343,7 @@ class MainWindow(QMainWindow):
         i = self.layout_combo.findData(layout)
         if i > 0:
             self.layout_combo.setCurrentIndex(i)
+        self.tabs.setCurrentIndex(self.settings.get("view/tab", 0, int))
         self.view_picker.set_index(self.settings.get("view/view", 0, int))
         self.light_picker.set_index(self.settings.get("view/light", 0, int))
 
@@ -351,6 +354,7 @@ class MainWindow(QMainWindow):
         s.set_json("compression", self.compression.state())
         s.set("view/mesh", self.mesh_combo.currentData())
         s.set("view/layout", self.layout_combo.currentData())
+        s.set("view/tab", self.tabs.currentIndex())
         s.set("view/view", self.view_picker.index())
         s.set("view/light", self.light_picker.index())
         s.set("data/size", self.size_spin.value())
@@ -461,6 +465,7 @@ class MainWindow(QMainWindow):
 
     def _add_results(self, results: list[Result]) -> None:
         self.results_model.add(results)
+        self.table.resizeColumnsToContents()
         for r in results:
             self.slots["tt" if r.method == "tt" else "tucker"] = r
         self.current = results[0]
@@ -508,8 +513,8 @@ class MainWindow(QMainWindow):
         spatial = frame["spatial"]
         unit = self._unit()
         if spatial is not None and self.current is not None:
-            title = (f"{self.current.record()['label']}: RMS error per texel, view {v}, "
-                     f"light {l} (0..{frame['error_vmax']:.1f})")
+            title = (f"{self.current.record()['label']}: error per texel\n"
+                     f"view {v}, light {l}; max {frame['error_vmax']:.2f}")
             self._spatial = (spatial, title)
         else:
             self._spatial = (None, "spatial error: needs a result and the original")
@@ -541,8 +546,8 @@ class MainWindow(QMainWindow):
         label = cur.record()["label"]
 
         def done(a: np.ndarray) -> None:
-            self._angular = (a, f"{label}: RMS error over views x lights, {what} "
-                                f"(0..{float(a.max()):.1f})")
+            self._angular = (a, f"{label}: error over views x lights\n"
+                                f"{what}; max {float(a.max()):.2f}")
             self._draw_maps()
             self.angular_shown.emit()
 
@@ -659,6 +664,18 @@ class MainWindow(QMainWindow):
         self.error_shown.emit(self._last_error)
         if dialog and not self._closed:
             dialogs.show_error(self, title, message)
+
+    def eventFilter(self, obj: Any, event: Any) -> bool:  # noqa: N802
+        from qtpy.QtCore import QEvent
+
+        if obj is self.plotter and event.type() == QEvent.Type.Resize and not self._closed:
+            QTimer.singleShot(0, self._refit)
+        return False
+
+    def _refit(self) -> None:
+        if not self._closed:
+            self.scene.fit_camera()
+            self.scene.render()
 
     def dragEnterEvent(self, event: QDragEnterEvent) -> None:  # noqa: N802
         if event.mimeData().hasUrls():

@@ -1,0 +1,96 @@
+"""Produce docs/screenshots/*.png of the main window in its key states.
+
+Each state is a settings file (mesh, layout, directions, visible tab) plus a run of
+``ttbtf-gui --screenshot OUT.png [--compress ...]``; without a display the runs go
+through ``xvfb-run -a``.
+
+    python docs/make_screenshots.py [--size 32] [--only NAME ...]
+"""
+
+from __future__ import annotations
+
+import argparse
+import configparser
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+OUT = ROOT / "docs" / "screenshots"
+
+# name: (settings, --compress, description)
+STATES: dict[str, tuple[dict[str, object], str | None, str]] = {
+    "01-default-material": ({"view/layout": "original", "view/light": 30, "view/view": 0},
+                            None, "the built-in material opened, original only"),
+    "02-tt-vs-tucker": ({"view/layout": "compare", "view/light": 30, "view/view": 7},
+                        "both", "a TT and a Tucker job done: side by side with the error map"),
+    "03-sphere-grazing-light": ({"view/mesh": "sphere", "view/layout": "compare",
+                                 "view/light": 62, "view/view": 0}, "both",
+                                "the same results on a sphere under a grazing light"),
+    "04-cloth-error-maps": ({"view/mesh": "cloth", "view/layout": "compare", "view/light": 12,
+                             "view/view": 3, "view/tab": 1}, "both",
+                            "draped cloth, and the spatial/angular error maps"),
+    "05-charts": ({"view/layout": "tt", "view/tab": 2, "view/light": 40}, "both",
+                  "rank profile and PSNR against size"),
+}
+
+
+def write_settings(path: Path, values: dict[str, object]) -> None:
+    cfg = configparser.ConfigParser()
+    cfg.optionxform = str  # keep key case
+    for key, value in values.items():
+        group, name = key.split("/", 1)
+        if not cfg.has_section(group):
+            cfg.add_section(group)
+        cfg.set(group, name, str(value))
+    with open(path, "w") as f:
+        cfg.write(f)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--size", type=int, default=32, help="texels per side (default 32)")
+    p.add_argument("--only", nargs="*", help="state names to produce (default: all)")
+    p.add_argument("--standin", action="store_true",
+                   help="use the test stand-ins for ttcore pieces not merged yet")
+    args = p.parse_args(argv)
+    OUT.mkdir(parents=True, exist_ok=True)
+    prefix: list[str] = []
+    if not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY"):
+        if shutil.which("xvfb-run") is None:
+            print("no display and no xvfb-run: install xvfb", file=sys.stderr)
+            return 1
+        prefix = ["xvfb-run", "-a", "-s", "-screen 0 1600x1000x24"]
+    code = "from ttbtf_app.gui import main; import sys; sys.exit(main(sys.argv[1:]))"
+    if args.standin:
+        code = ("import sys; sys.path.insert(0, 'tests/app'); import standin; "
+                "standin.install(); " + code)
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    failed = 0
+    for name, (values, compress, what) in STATES.items():
+        if args.only and name not in args.only:
+            continue
+        with tempfile.TemporaryDirectory() as tmp:
+            ini = Path(tmp) / "settings.ini"
+            write_settings(ini, values)
+            out = OUT / f"{name}.png"
+            cmd = [*prefix, sys.executable, "-c", code, "--screenshot", str(out),
+                   "--size", str(args.size), "--settings", str(ini)]
+            if compress:
+                cmd += ["--compress", compress]
+            t0 = time.perf_counter()
+            proc = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True)
+            status = "ok" if proc.returncode == 0 else f"FAILED ({proc.returncode})"
+            print(f"{out.relative_to(ROOT)}: {what} [{status}, {time.perf_counter() - t0:.0f} s]")
+            if proc.returncode != 0:
+                failed += 1
+                print(proc.stderr[-3000:], file=sys.stderr)
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

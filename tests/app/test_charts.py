@@ -1,0 +1,58 @@
+"""The matplotlib chart functions shared by the app and the CLI benchmarks (no Qt)."""
+
+from __future__ import annotations
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+from ttbtf_app import charts  # noqa: E402
+
+RECORDS = [
+    {"id": 1, "method": "tt", "label": "TT", "psnr": 30.0, "nbytes": 4000, "t_random_ms": 0.02,
+     "t_decompose_s": 1.0, "ranks": (1, 8, 12, 9, 5, 1), "order": "xycvl"},
+    {"id": 2, "method": "tt", "label": "TT", "psnr": 25.0, "nbytes": 1000, "t_random_ms": 0.01,
+     "t_decompose_s": 0.5, "ranks": (1, 4, 6, 5, 3, 1), "order": "xycvl"},
+    {"id": 3, "method": "tucker", "label": "Tucker", "psnr": 28.0, "nbytes": 9000,
+     "t_random_ms": 0.2, "t_decompose_s": 2.0, "ranks": (8, 8, 3, 10, 10)},
+    {"id": 4, "method": "tucker", "label": "broken", "psnr": None, "nbytes": 10},
+]
+
+
+@pytest.mark.parametrize("x", list(charts.SPEED_AXES))
+def test_speed_accuracy_draws_one_sorted_series_per_method(x):
+    fig, ax = plt.subplots()
+    charts.speed_accuracy(ax, RECORDS, x=x, highlight=[3])
+    series = {line.get_label(): line for line in ax.lines if not line.get_label().startswith("_")}
+    assert set(series) == {"TT", "N-SVD (Tucker)"}
+    tt = series["TT"]
+    assert list(tt.get_xdata()) == sorted(r[x] for r in RECORDS[:2])
+    assert list(tt.get_ydata()) == [r["psnr"] for r in sorted(RECORDS[:2], key=lambda r: r[x])]
+    assert len(series["N-SVD (Tucker)"].get_xdata()) == 1  # the record without PSNR is skipped
+    assert len(ax.lines) == 3  # plus the highlight ring of id 3
+    assert ax.get_xscale() == "log" and "PSNR" in ax.get_ylabel()
+    plt.close(fig)
+
+
+def test_speed_accuracy_rejects_unknown_axis_and_handles_no_data():
+    fig, ax = plt.subplots()
+    with pytest.raises(ValueError, match="x must be one of"):
+        charts.speed_accuracy(ax, RECORDS, x="psnr")
+    charts.speed_accuracy(ax, [])
+    assert [t.get_text() for t in ax.texts] == ["no results yet"]
+    plt.close(fig)
+
+
+def test_rank_profile_shows_tt_bonds_and_tucker_modes():
+    fig, ax = plt.subplots()
+    charts.rank_profile(ax, RECORDS)
+    lines = [ln for ln in ax.lines]
+    assert len(lines) == 2
+    np.testing.assert_array_equal(lines[0].get_ydata(), [8, 12, 9, 5])  # inner bonds only
+    bars = [p.get_height() for p in ax.patches]
+    assert sorted(bars) == sorted([8, 8, 3, 10, 10])
+    assert [t.get_text() for t in ax.get_xticklabels()] == list("xycvl")
+    plt.close(fig)

@@ -1,0 +1,76 @@
+"""The 3-D view logic on a plain off-screen pyvista Plotter (no Qt widget)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import pyvista as pv
+
+from ttbtf_app.gui.scene import MESHES, SLOTS, Scene, make_mesh
+
+
+@pytest.fixture
+def scene():
+    p = pv.Plotter(off_screen=True, shape=(1, 4), border=False, window_size=(800, 240))
+    s = Scene(p)
+    yield s
+    s.close()
+
+
+@pytest.mark.parametrize("name", MESHES)
+def test_meshes_have_texture_coordinates_and_normals(name):
+    m = make_mesh(name)
+    tc = m.active_texture_coordinates
+    assert tc is not None and tc.shape == (m.n_points, 2)
+    assert tc.min() >= 0 and tc.max() > 0.9
+    assert "Normals" in m.point_data and m.n_cells > 0
+    assert np.isfinite(m.points).all()
+
+
+def test_unknown_mesh_is_refused():
+    with pytest.raises(ValueError, match="unknown mesh 'torus'"):
+        make_mesh("torus")
+
+
+def test_texture_upload_is_shown_in_its_viewport(scene):
+    red = np.zeros((8, 8, 3), np.uint8)
+    red[..., 0] = 255
+    scene.set_texture("tt", red, "test")
+    np.testing.assert_array_equal(scene.texture_image("tt"), red)
+    tt = scene.slot_image("tt")
+    reddish = (tt[..., 0] > 200) & (tt[..., 1] < 60) & (tt[..., 2] < 60)
+    assert reddish.mean() > 0.1
+    other = scene.slot_image("tucker")  # untextured grey there, no red
+    assert ((other[..., 0] > 200) & (other[..., 1] < 60)).mean() == 0
+    with pytest.raises(ValueError, match="uint8"):
+        scene.set_texture("tt", red.astype(np.float32))
+
+
+def test_image_rows_run_top_to_bottom_on_the_plane(scene):
+    img = np.zeros((8, 8, 3), np.uint8)
+    img[:4] = (255, 0, 0)  # top half red
+    img[4:] = (0, 0, 255)  # bottom half blue
+    scene.set_texture("original", img)
+    scene.set_layout("original")
+    shot = scene.image()
+    red_rows = np.flatnonzero(((shot[..., 0] > 200) & (shot[..., 2] < 60)).any(axis=1))
+    blue_rows = np.flatnonzero(((shot[..., 2] > 200) & (shot[..., 0] < 60)).any(axis=1))
+    assert red_rows.size and blue_rows.size and red_rows.mean() < blue_rows.mean()
+
+
+def test_layouts_and_mesh_changes_keep_textures(scene):
+    img = np.full((4, 4, 3), 120, np.uint8)
+    scene.set_texture("error", img)
+    scene.set_mesh("sphere")
+    assert scene.mesh_name == "sphere"
+    np.testing.assert_array_equal(scene.texture_image("error"), img)
+    for layout in ("compare", *SLOTS):
+        scene.set_layout(layout)
+        assert scene.layout == layout
+    with pytest.raises(ValueError):
+        scene.set_layout("grid")
+
+
+def test_cameras_are_linked(scene):
+    cams = {id(r.camera) for r in scene.plotter.renderers}
+    assert len(cams) == 1

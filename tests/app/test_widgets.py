@@ -1,0 +1,143 @@
+"""Small pieces of the app: pickers, settings, the results model, the compression panel."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from qtpy.QtCore import Qt
+
+from ttcore.btf import bonn81
+
+
+def test_picker_click_keys_and_mirror(qtbot):
+    from ttbtf_app.gui.pickers import DirectionPicker
+
+    d = bonn81()
+    p = DirectionPicker("Light", d)
+    qtbot.addWidget(p)
+    p.resize(200, 220)
+    p.show()
+    qtbot.waitExposed(p)
+    with qtbot.waitSignal(p.changed) as sig:
+        qtbot.mouseClick(p, Qt.MouseButton.LeftButton, pos=p.point_of(25).toPoint())
+    assert sig.args == [25] and p.index() == 25
+    # ring 3 (theta 45) holds indices 19..36: Right/Left walk it and wrap
+    p.set_index(36)
+    qtbot.keyClick(p, Qt.Key.Key_Right)
+    assert p.index() == 19
+    qtbot.keyClick(p, Qt.Key.Key_Left)
+    assert p.index() == 36
+    # Up goes one ring inward at the nearest azimuth, Down outward
+    p.set_index(19)  # theta 45, phi 0
+    qtbot.keyClick(p, Qt.Key.Key_Up)
+    assert d.theta[p.index()] == 30 and d.phi[p.index()] == 0
+    qtbot.keyClick(p, Qt.Key.Key_Down)
+    qtbot.keyClick(p, Qt.Key.Key_Down)
+    assert d.theta[p.index()] == 60
+    p.set_index(0)
+    qtbot.keyClick(p, Qt.Key.Key_Up)  # nothing inside the centre
+    assert p.index() == 0
+    p.set_index(8)
+    m = p.mirror_index()
+    assert d.theta[m] == d.theta[8] and (d.phi[m] - d.phi[8]) % 360 == 180
+    assert "theta" in p.toolTip()
+
+
+def test_settings_reads_are_typed_after_a_fresh_start(tmp_path):
+    from ttbtf_app.gui.settings import MAX_RECENT, Settings
+
+    s = Settings(tmp_path / "s.ini")
+    s.set("a/flag", False)
+    s.set("a/n", 7)
+    s.set("a/x", 0.25)
+    for i in range(MAX_RECENT + 3):
+        s.add_recent(str(tmp_path / f"f{i}.ttbtf"))
+    s.sync()
+    fresh = Settings(tmp_path / "s.ini")
+    assert fresh.get("a/flag", True, bool) is False
+    assert fresh.get("a/n", 0, int) == 7
+    assert fresh.get("a/x", 0.0, float) == 0.25
+    assert fresh.get("missing", "d", str) == "d"
+    recent = fresh.recent_files()
+    assert len(recent) == MAX_RECENT and recent[0].endswith(f"f{MAX_RECENT + 2}.ttbtf")
+    fresh.set("a/json", "{broken")
+    assert fresh.get_json("a/json", {"ok": 1}) == {"ok": 1}
+
+
+def test_compression_panel_specs(qtbot):
+    from ttbtf_app.gui.panels import CompressionPanel
+
+    p = CompressionPanel()
+    qtbot.addWidget(p)
+    p.set_method("both")
+    p.eps_field.setValue(0.02)
+    assert p.eps_slider.value() > 0
+    specs = p.specs()
+    assert [s.method for s in specs] == ["tt", "tucker"]
+    assert specs[0].eps == pytest.approx(0.02) and specs[0].order is None
+    assert specs[0].storage == "float16"
+    p.ranks_fixed.setChecked(True)
+    p.rank_spins[0].setValue(5)
+    p.match_tt.setChecked(True)
+    p.set_order(list("vlxyc"))
+    p.half.setChecked(False)
+    tt, tk = p.specs()
+    assert tt.order == tuple("vlxyc") and tt.storage == "float32"
+    assert tk.ranks[0] == 5 and tk.eps is None and tk.match_tt
+    assert "TT(1)/TT(2)" in tk.describe()
+    p.order_auto.setChecked(True)
+    assert p.specs()[0].order == "auto"
+    # the log slider maps back onto the field
+    p.eps_slider.setValue(0)
+    assert p.eps() == pytest.approx(1e-3)
+    st = p.state()
+    q = CompressionPanel()
+    qtbot.addWidget(q)
+    q.restore(st)
+    assert q.state() == st
+
+
+def test_results_model_sorts_numbers_and_writes_csv(qtbot, tmp_path):
+    import csv
+
+    from ttbtf_app.gui.results import ResultsModel, ResultsProxy, write_csv
+    from ttbtf_app.session import Result
+
+    class C:
+        def __init__(self, method, psnr, nbytes):
+            self.method, self.order = method, (0, 1, 2, 3, 4)
+            self.settings = {"eps": 0.05}
+            self.metrics = {"psnr": psnr, "nbytes": nbytes, "relative_error": 0.1}
+            self.decomposition = type("D", (), {"ranks": (1, 2, 1)})()
+
+    m = ResultsModel()
+    m.add([Result(C("tt", 9.5, 100)), Result(C("tucker", 30.0, 20)),
+           Result(C("tt", 10.5, 5))])
+    proxy = ResultsProxy()
+    proxy.setSourceModel(m)
+    proxy.sort(6, Qt.SortOrder.AscendingOrder)  # PSNR numerically: 9.5 < 10.5 < 30
+    assert [proxy.index(i, 6).data() for i in range(3)] == ["9.50", "10.50", "30.00"]
+    proxy.setFilterFixedString("tucker")
+    assert proxy.rowCount() == 1
+    write_csv(tmp_path / "r.csv", m.records())
+    rows = list(csv.DictReader(open(tmp_path / "r.csv")))
+    assert [r["method"] for r in rows] == ["tt", "tucker", "tt"]
+    assert rows[0]["ranks"] == "1x2x1" and float(rows[1]["psnr"]) == 30.0
+    assert not list(tmp_path.glob("*.part"))
+
+
+def test_session_error_maps_and_display(rng):
+    from ttbtf_app import session
+
+    ref = rng.random((4, 5, 3)).astype(np.float32) * 255
+    approx = ref.copy()
+    approx[1, 2] += (3, 4, 0)
+    err = session.spatial_error(ref, approx)
+    assert err.shape == (4, 5)
+    assert err[1, 2] == pytest.approx(np.sqrt(25 / 3)) and err.sum() == pytest.approx(err[1, 2])
+    rgb = session.display_rgb(np.full((2, 2, 3), 300.0), "srgb8")
+    assert rgb.dtype == np.uint8 and rgb.max() == 255
+    lin = session.display_rgb(np.full((2, 2, 3), 0.25), "linear", peak=1.0)
+    assert lin[0, 0, 0] == round(255 * 0.25 ** (1 / 2.2))
+    t = session.sample_texels((4, 6), 100)
+    assert len(t) == 24 and len({tuple(x) for x in t}) == 24
