@@ -131,7 +131,8 @@ def _bytes(n: float) -> str:
     return f"{n:.1f} GB"
 
 
-def open_path(path: str | os.PathLike[str]) -> tuple[Dataset, list[Result]]:
+def open_path(path: str | os.PathLike[str], progress: ttcore.ProgressCallback | None = None
+              ) -> tuple[Dataset, list[Result]]:
     """Open a BTF (UBO2003 zip/folder, image stack) or a compressed ``.ttbtf`` file.
 
     Returns
@@ -154,14 +155,17 @@ def open_path(path: str | os.PathLike[str]) -> tuple[Dataset, list[Result]]:
         return Dataset.from_compressed(c, str(p)), [Result(c, source=str(p))]
     from ttcore import btf as tbtf
 
-    return Dataset.from_btf(tbtf.load(p), str(p)), []
+    return Dataset.from_btf(tbtf.load(p, progress=progress), str(p)), []
 
 
-def default_dataset(size: int) -> Dataset:
+def default_dataset(size: int, progress: ttcore.ProgressCallback | None = None) -> Dataset:
     """The built-in default material at ``size`` x ``size`` texels."""
     from ttcore import btf as tbtf
 
-    return Dataset.from_btf(tbtf.default(size=size))
+    try:
+        return Dataset.from_btf(tbtf.default(size=size, progress=progress))
+    except TypeError:  # a default() without progress reporting
+        return Dataset.from_btf(tbtf.default(size=size))
 
 
 def synthetic_dataset(name: str, size: int, progress: ttcore.ProgressCallback | None = None

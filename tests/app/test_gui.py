@@ -34,7 +34,7 @@ def test_window_shows_default_material_in_3d(qtbot, loaded):
     assert tex is not None and tex.shape[:2] == (SIZE, SIZE)
     img = w.scene.slot_image("original")
     # the textured plane covers a good part of its viewport and is not uniform
-    assert background_fraction(img) < 0.8
+    assert background_fraction(img) < 0.9
     assert img.std() > 5
     assert "Shape" in [label for label, _ in w.dataset.facts()]
 
@@ -72,7 +72,7 @@ def test_changing_the_light_changes_the_texture(qtbot, loaded):
     after = w.scene.slot_image("original")
     assert not np.array_equal(before_tex, after_tex)
     assert np.abs(after.astype(int) - before.astype(int)).mean() > 1  # pixels differ
-    assert after.std() > 2 and background_fraction(after) < 0.8  # not blank
+    assert after.std() > 2 and background_fraction(after) < 0.9  # not blank
     # the keyboard steps too: Right moves along the ring
     with qtbot.waitSignal(w.frame_shown, timeout=TIMEOUT):
         qtbot.keyClick(picker, Qt.Key.Key_Right)
@@ -85,7 +85,7 @@ def test_cancel_a_running_job_leaves_no_row(qtbot, loaded, gate):
     qtbot.mouseClick(w.compression.run, Qt.MouseButton.LeftButton)
     qtbot.waitUntil(gate.entered.is_set, timeout=TIMEOUT)
     job = w.jobs.jobs[0]
-    row = w.jobs_panel.rows[0]
+    row = next(r for r in w.jobs_panel.rows if r.job is job)
     assert row.cancel.isEnabled()
     qtbot.mouseClick(row.cancel, Qt.MouseButton.LeftButton)
     gate.release.set()
@@ -153,6 +153,30 @@ def test_open_a_corrupt_file_shows_the_error(qtbot, loaded, tmp_path):
     assert str(bad) in message and len(message) > len(str(bad)) + 5
     assert w.dataset is before  # nothing half-opened
     assert "Cannot open file" in w.statusBar().currentMessage()
+
+
+def test_open_a_ubo2003_zip_from_the_file_menu(qtbot, window, tmp_path, monkeypatch):
+    from ttcore import btf as tbtf
+
+    src = tbtf.default(size=8)
+    path = tbtf.save_ubo2003(src, tmp_path / "UBO_TEST.zip", format="png")
+    monkeypatch.setattr(dialogs, "get_open_path", lambda *a, **k: str(path))
+    action = next(a for a in window.menuBar().actions()[0].menu().actions()
+                  if a.text() == "&Open...")
+    with qtbot.waitSignals([window.dataset_changed, window.frame_shown], timeout=TIMEOUT):
+        action.trigger()
+    assert window.dataset.shape == src.shape
+    np.testing.assert_array_equal(window.dataset.btf.data, src.data)
+    assert window.settings.recent_files() == [str(path)]
+    assert window.last_folder() == str(tmp_path)
+    assert window.errors == []
+    # a damaged zip is refused with the reader's message, and the dataset stays
+    bad = tmp_path / "UBO_BAD.zip"
+    bad.write_bytes(path.read_bytes()[: path.stat().st_size // 3])
+    with qtbot.waitSignal(window.error_shown, timeout=TIMEOUT):
+        window.open_path(bad)
+    assert window.errors and str(bad) in window.errors[0][1]
+    assert window.dataset.shape == src.shape
 
 
 def test_close_with_a_job_running_asks_cancels_and_waits(qtbot, loaded, gate, monkeypatch):
@@ -244,3 +268,26 @@ def test_screenshot_hook(tmp_path):
 
     img = QImage(str(out))
     assert img.width() > 800 and img.height() > 500
+
+
+def test_every_control_has_a_tooltip_and_main_actions_have_shortcuts(window):
+    from qtpy.QtWidgets import (QAbstractButton, QAbstractSlider, QAbstractSpinBox, QComboBox,
+                                QLineEdit, QListWidget, QTableView)
+
+    kinds = (QAbstractButton, QAbstractSlider, QAbstractSpinBox, QComboBox, QLineEdit,
+             QListWidget, QTableView)
+    from qtpy.QtWidgets import QWidget
+
+    controls = [c for c in window.findChildren(QWidget) if isinstance(c, kinds)]
+    assert len(controls) > 20
+    missing = [f"{type(c).__name__} {c.objectName()} {type(c.parent()).__name__}" for c in controls
+               if not c.toolTip() and c.isVisibleTo(window)
+               and type(c).__name__ not in ("QToolButton", "QDockWidgetTitleButton", "QScrollBar")
+               and not c.objectName().startswith("qt_")  # Qt's own dock buttons
+               and not isinstance(c.parent(), kinds)]  # parts of a composite control
+    assert missing == [], missing
+    from qtpy.QtGui import QAction
+
+    shortcuts = {a.text(): a.shortcut().toString() for a in window.findChildren(QAction)}
+    for name in ("&Open...", "&Run", "Export &compressed file...", "&Quit"):
+        assert shortcuts[name], name

@@ -75,6 +75,8 @@ class Job(QObject):
         self.finished_at: float | None = None
         self.cancel_requested = False
         self.worker: GeneratorWorker | None = None
+        self.error_title = "Job failed"  # what the window says when it fails
+        self.path: str | None = None  # the file the job reads or writes, if any
 
     @property
     def active(self) -> bool:

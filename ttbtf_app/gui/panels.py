@@ -275,9 +275,11 @@ class _JobRow(QFrame):
 class JobsPanel(QWidget):
     """One row per job: title, progress bar, status with ETA, Cancel."""
 
-    def __init__(self, manager: JobManager, parent: QWidget | None = None) -> None:
+    def __init__(self, manager: JobManager, parent: QWidget | None = None,
+                 others: tuple[JobManager, ...] = ()) -> None:
         super().__init__(parent)
         self.manager = manager
+        self.managers = (manager, *others)
         lay = QVBoxLayout(self)
         lay.setContentsMargins(4, 4, 4, 4)
         self._rows_host = QWidget()
@@ -291,7 +293,7 @@ class JobsPanel(QWidget):
         bottom = QHBoxLayout()
         self.cancel_all = QPushButton("Cancel all")
         self.cancel_all.setToolTip("Cancel every queued and running job (Ctrl+.)")
-        self.cancel_all.clicked.connect(manager.cancel_all)
+        self.cancel_all.clicked.connect(lambda: [m.cancel_all() for m in self.managers])
         self.clear = QPushButton("Clear finished")
         self.clear.setToolTip("Remove finished, failed and cancelled jobs from this list")
         self.clear.clicked.connect(self.clear_finished)
@@ -302,11 +304,12 @@ class JobsPanel(QWidget):
         self.timer = QTimer(self)
         self.timer.setInterval(500)
         self.timer.timeout.connect(self._tick)
-        manager.added.connect(self._added)
-        manager.finished.connect(lambda _job: self._tick())
+        for m in self.managers:
+            m.added.connect(lambda job, m=m: self._added(job, m))
+            m.finished.connect(lambda _job: self._tick())
 
-    def _added(self, job: Job) -> None:
-        row = _JobRow(job, self.manager)
+    def _added(self, job: Job, manager: JobManager) -> None:
+        row = _JobRow(job, manager)
         self.rows.append(row)
         self._rows.insertWidget(self._rows.count() - 1, row)
         if not self.timer.isActive():
@@ -316,7 +319,7 @@ class JobsPanel(QWidget):
         for row in self.rows:
             if row.job.state == RUNNING:
                 row.refresh()
-        if not self.manager.active():
+        if not any(m.active() for m in self.managers):
             self.timer.stop()
 
     def clear_finished(self) -> None:
@@ -324,4 +327,5 @@ class JobsPanel(QWidget):
             self.rows.remove(row)
             row.setParent(None)
             row.deleteLater()
-        self.manager.clear_finished()
+        for m in self.managers:
+            m.clear_finished()

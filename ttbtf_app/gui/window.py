@@ -122,8 +122,9 @@ class MainWindow(QMainWindow):
         self._last_error = ""
         self.jobs = JobManager(max_parallel=1, parent=self)
         self.jobs.finished.connect(self._job_finished)
+        self.loader = JobManager(max_parallel=1, parent=self)  # opening never waits for jobs
+        self.loader.finished.connect(self._load_finished)
         self._frame_task = Task(self)
-        self._load_task = Task(self)
         self._angular_task = Task(self)
         self._frame_task.failed.connect(lambda m: self._report_error("Cannot show the slice", m))
         self._angular_task.failed.connect(lambda m: self._report_error("Cannot compute the "
@@ -245,7 +246,7 @@ class MainWindow(QMainWindow):
         self.compression = CompressionPanel()
         self.compression.run_requested.connect(self.run_jobs)
         self._dock("Compression", self.compression, Qt.DockWidgetArea.RightDockWidgetArea)
-        self.jobs_panel = JobsPanel(self.jobs)
+        self.jobs_panel = JobsPanel(self.jobs, others=(self.loader,))
         self._dock("Jobs", self.jobs_panel, Qt.DockWidgetArea.RightDockWidgetArea)
         self.status = self.statusBar()
         self.status.showMessage("Ready")
@@ -378,29 +379,38 @@ class MainWindow(QMainWindow):
         if path:
             self.open_path(path)
 
-    def open_default(self) -> None:
+    def open_default(self) -> Job:
         size = self.size_spin.value()
-        self.status.showMessage(f"Generating the default material ({size} x {size})...")
-        self._load_task.request(lambda: (ses.default_dataset(size), []), self._loaded,
-                                lambda msg: self._report_error("Cannot open the default "
-                                                               "material", msg))
+        return self._open(f"Default material ({size} x {size})", "Cannot open the default "
+                          "material", lambda progress: (ses.default_dataset(size, progress), []))
 
-    def open_synthetic(self, name: str) -> None:
+    def open_synthetic(self, name: str) -> Job:
         size = self.size_spin.value()
-        self.status.showMessage(f"Generating '{name}' ({size} x {size})...")
-        self._load_task.request(lambda: (ses.synthetic_dataset(name, size), []), self._loaded,
-                                lambda msg: self._report_error(f"Cannot generate '{name}'",
-                                                               msg))
+        return self._open(f"Synthetic '{name}' ({size} x {size})", f"Cannot generate '{name}'",
+                          lambda progress: (ses.synthetic_dataset(name, size, progress), []))
 
-    def open_path(self, path: str | os.PathLike[str]) -> None:
+    def open_path(self, path: str | os.PathLike[str]) -> Job:
         """Open a BTF or compressed file in the background; errors go to a dialog."""
         path = os.fspath(path)
-        self.status.showMessage(f"Opening {path}...")
         self._remember_folder(path)
-        self._load_task.request(lambda: ses.open_path(path),
-                                lambda v: self._loaded(v, path),
-                                lambda msg: self._report_error("Cannot open file",
-                                                               f"{path}\n\n{msg}"))
+        return self._open(f"Open {Path(path).name}", "Cannot open file",
+                          lambda progress: ses.open_path(path, progress), path)
+
+    def _open(self, title: str, error_title: str, fn: Any, path: str | None = None) -> Job:
+        self.loader.cancel_all()  # the newest open wins
+        self.status.showMessage(f"{title}...")
+        job = self.loader.submit(title, fn, kind="load")
+        job.error_title, job.path = error_title, path
+        return job
+
+    def _load_finished(self, job: Job) -> None:
+        if self._closed:
+            return
+        if job.state == DONE:
+            self._loaded(job.value, job.path)
+        elif job.state == FAILED:
+            where = f"{job.path}\n\n" if job.path else ""
+            self._report_error(job.error_title, f"{where}{job.error}")
 
     def _loaded(self, value: tuple[Dataset, list[Result]], path: str | None = None) -> None:
         ds, results = value
@@ -689,7 +699,7 @@ class MainWindow(QMainWindow):
                 return
 
     def closeEvent(self, event: QCloseEvent) -> None:  # noqa: N802
-        active = self.jobs.active()
+        active = self.jobs.active() + self.loader.active()
         if active and not self._closed:
             if not dialogs.ask_yes_no(self, "Jobs are running",
                                       f"{len(active)} job(s) are still running or queued. "
@@ -704,6 +714,7 @@ class MainWindow(QMainWindow):
         if self._closed:
             return
         self._closed = True
+        self.loader.cancel_all()
         self.jobs.cancel_all()
         if not self.jobs.wait(CLOSE_WAIT_MS):
             log.warning("workers still running after %d ms; closing anyway", CLOSE_WAIT_MS)
