@@ -11,7 +11,6 @@ from collections.abc import Callable, Iterator
 from typing import Any
 
 import pytest
-
 import standin
 
 #: ttcore pieces stood in because their branches have not landed here yet (see standin.py)
@@ -63,7 +62,8 @@ def assert_no_leaks(qtbot: Any, window: Any = None) -> None:
     assert QThreadPool.globalInstance().activeThreadCount() == 0
     assert live_interactors() == []
     if window is not None:
-        active = [f"{t.parent().metaObject().className()} {t.interval()} ms" for t in window.findChildren(QTimer) if t.isActive()]
+        active = [f"{t.parent().metaObject().className()} {t.interval()} ms"
+                  for t in window.findChildren(QTimer) if t.isActive()]
         assert active == [], f"timers still running: {active}"
 
 

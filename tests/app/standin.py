@@ -15,7 +15,6 @@ import time
 import types
 import zipfile
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import SIZE, TIMEOUT, open_default
+from conftest import SIZE, TIMEOUT
 from qtpy.QtCore import QMimeData, QPointF, Qt, QUrl
 from qtpy.QtGui import QDropEvent
 
@@ -256,9 +256,9 @@ def test_exports_slice_chart_screenshot_and_csv(qtbot, loaded, tmp_path):
 
 def test_screenshot_hook(tmp_path):
     out = tmp_path / "shot.png"
-    code = ("import sys; sys.path.insert(0, %r); import standin; standin.install(); "
-            "from ttbtf_app.gui import main; sys.exit(main(sys.argv[1:]))"
-            % str(Path(__file__).parent))
+    here = str(Path(__file__).parent)
+    code = (f"import sys; sys.path.insert(0, {here!r}); import standin; standin.install(); "
+            "from ttbtf_app.gui import main; sys.exit(main(sys.argv[1:]))")
     proc = subprocess.run([sys.executable, "-c", code, "--screenshot", str(out), "--compress",
                            "tt", "--size", "8", "--settings", str(tmp_path / "s.ini")],
                           capture_output=True, text=True, timeout=180,
@@ -271,8 +271,15 @@ def test_screenshot_hook(tmp_path):
 
 
 def test_every_control_has_a_tooltip_and_main_actions_have_shortcuts(window):
-    from qtpy.QtWidgets import (QAbstractButton, QAbstractSlider, QAbstractSpinBox, QComboBox,
-                                QLineEdit, QListWidget, QTableView)
+    from qtpy.QtWidgets import (
+        QAbstractButton,
+        QAbstractSlider,
+        QAbstractSpinBox,
+        QComboBox,
+        QLineEdit,
+        QListWidget,
+        QTableView,
+    )
 
     kinds = (QAbstractButton, QAbstractSlider, QAbstractSpinBox, QComboBox, QLineEdit,
              QListWidget, QTableView)
@@ -291,3 +298,21 @@ def test_every_control_has_a_tooltip_and_main_actions_have_shortcuts(window):
     shortcuts = {a.text(): a.shortcut().toString() for a in window.findChildren(QAction)}
     for name in ("&Open...", "&Run", "Export &compressed file...", "&Quit"):
         assert shortcuts[name], name
+
+
+def test_a_failing_job_shows_its_message_in_the_window(qtbot, loaded, monkeypatch):
+    w = loaded
+
+    def broken(btf, spec, progress):
+        progress(0.1, "starting")
+        raise ValueError("eps must lie in [0, 1), got 7 (choose a smaller tolerance)")
+
+    monkeypatch.setattr("ttbtf_app.session.run_job", broken)
+    w.compression.set_method("both")
+    jobs = w.run_jobs()
+    qtbot.waitUntil(lambda: not w.jobs.active(), timeout=TIMEOUT)
+    assert [j.state for j in jobs] == ["failed", "failed"]  # the queue went on after a failure
+    row = next(r for r in w.jobs_panel.rows if r.job is jobs[0])
+    assert "eps must lie in [0, 1)" in row.status.text()
+    assert "eps must lie" in w.statusBar().currentMessage()
+    assert w.results_model.rowCount() == 0 and w.isVisible()

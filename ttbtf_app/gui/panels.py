@@ -6,10 +6,28 @@ import math
 from typing import Any
 
 from qtpy.QtCore import Qt, QTimer, Signal
-from qtpy.QtWidgets import (QAbstractItemView, QButtonGroup, QCheckBox, QComboBox,
-                            QDoubleSpinBox, QFormLayout, QFrame, QGridLayout, QGroupBox,
-                            QHBoxLayout, QLabel, QListWidget, QProgressBar, QPushButton,
-                            QRadioButton, QScrollArea, QSlider, QSpinBox, QVBoxLayout, QWidget)
+from qtpy.QtWidgets import (
+    QAbstractItemView,
+    QButtonGroup,
+    QCheckBox,
+    QComboBox,
+    QDoubleSpinBox,
+    QFormLayout,
+    QFrame,
+    QGridLayout,
+    QGroupBox,
+    QHBoxLayout,
+    QLabel,
+    QListWidget,
+    QProgressBar,
+    QPushButton,
+    QRadioButton,
+    QScrollArea,
+    QSlider,
+    QSpinBox,
+    QVBoxLayout,
+    QWidget,
+)
 
 from ttcore.btf import AXES
 

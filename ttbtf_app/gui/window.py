@@ -11,10 +11,24 @@ from typing import Any
 import numpy as np
 from qtpy.QtCore import QByteArray, Qt, QTimer, Signal
 from qtpy.QtGui import QAction, QCloseEvent, QDragEnterEvent, QDropEvent, QKeySequence
-from qtpy.QtWidgets import (QAbstractItemView, QComboBox, QDockWidget, QFormLayout,
-                            QHBoxLayout, QHeaderView, QLabel, QLineEdit, QMainWindow,
-                            QPushButton, QSpinBox, QSplitter, QTableView, QTabWidget,
-                            QVBoxLayout, QWidget)
+from qtpy.QtWidgets import (
+    QAbstractItemView,
+    QComboBox,
+    QDockWidget,
+    QFormLayout,
+    QHBoxLayout,
+    QHeaderView,
+    QLabel,
+    QLineEdit,
+    QMainWindow,
+    QPushButton,
+    QSpinBox,
+    QSplitter,
+    QTableView,
+    QTabWidget,
+    QVBoxLayout,
+    QWidget,
+)
 
 from .. import session as ses
 from ..session import Dataset, JobSpec, Result
@@ -521,7 +535,6 @@ class MainWindow(QMainWindow):
         self.scene.render()
         v, l = frame["v"], frame["l"]  # noqa: E741
         spatial = frame["spatial"]
-        unit = self._unit()
         if spatial is not None and self.current is not None:
             title = (f"{self.current.record()['label']}: error per texel\n"
                      f"view {v}, light {l}; max {frame['error_vmax']:.2f}")
