@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import SIZE, TIMEOUT
+from conftest import SIZE, TIMEOUT, open_default
 from qtpy.QtCore import QMimeData, QPointF, Qt, QUrl
 from qtpy.QtGui import QDropEvent
 
@@ -316,3 +316,34 @@ def test_a_failing_job_shows_its_message_in_the_window(qtbot, loaded, monkeypatc
     assert "eps must lie in [0, 1)" in row.status.text()
     assert "eps must lie" in w.statusBar().currentMessage()
     assert w.results_model.rowCount() == 0 and w.isVisible()
+
+
+def test_tucker_with_matched_tt1_tt2(qtbot, loaded):
+    w = loaded
+    w.compression.set_method("tucker")
+    w.compression.match_tt.setChecked(True)
+    run_and_wait(qtbot, w, "tucker", 3)
+    labels = [r["label"] for r in w.results_model.records()]
+    assert labels == ["Tucker", "TT(1)", "TT(2)"]
+    assert [r["method"] for r in w.results_model.records()] == ["tucker", "tt", "tt"]
+
+
+def test_inspect_a_compressed_file_without_its_source(qtbot, make_window, tmp_path,
+                                                      monkeypatch):
+    w = make_window()
+    open_default(qtbot, w)
+    run_and_wait(qtbot, w, "tt", 1)
+    path = tmp_path / "alone.ttbtf"
+    job = w.export_compressed(str(path))
+    qtbot.waitUntil(lambda: job.state == DONE, timeout=TIMEOUT)
+    w.close()
+
+    w2 = make_window()
+    with qtbot.waitSignals([w2.dataset_changed, w2.frame_shown], timeout=TIMEOUT):
+        w2.open_path(path)
+    assert w2.dataset.btf is None and w2.dataset.shape[:2] == (SIZE, SIZE)
+    assert w2.results_model.rowCount() == 1
+    qtbot.waitUntil(lambda: w2.scene.texture_image("tt") is not None, timeout=TIMEOUT)
+    assert w2.scene.texture_image("original") is None  # no original to show or compare with
+    assert "Storage" in dict(w2.dataset.facts())
+    assert w2.run_jobs() == [] and "Nothing to compress" in w2.errors[-1][0]
