@@ -87,11 +87,7 @@ def speed_accuracy(ax: Any, results: Sequence[Record],
     ax.set_ylabel("PSNR (dB)")
     ax.set_title(f"PSNR against {label.split(':')[0].split(' (')[0]}", fontsize=9)
     ax.grid(True, which="both", alpha=0.3)
-    if drawn:
-        ax.legend(fontsize=8, loc="lower right")
-    else:
-        ax.text(0.5, 0.5, "no results yet", ha="center", va="center", transform=ax.transAxes,
-                color="gray")
+    _legend_or_empty(ax, drawn, "lower right")
 
 
 def rank_profile(ax: Any, results: Sequence[Record], axis_names: Sequence[str] = "xycvl"
@@ -128,8 +124,12 @@ def rank_profile(ax: Any, results: Sequence[Record], axis_names: Sequence[str] =
     ax.set_yscale("log")
     ax.set_title("Rank profile (bars: Tucker per mode; lines: TT bonds)", fontsize=9)
     ax.grid(True, axis="y", alpha=0.3)
-    if any_drawn:
-        ax.legend(fontsize=7, loc="upper right")
+    _legend_or_empty(ax, any_drawn, "upper right")
+
+
+def _legend_or_empty(ax: Any, drawn: bool, loc: str) -> None:
+    if drawn:
+        ax.legend(fontsize=7, loc=loc)
     else:
         ax.text(0.5, 0.5, "no results yet", ha="center", va="center", transform=ax.transAxes,
                 color="gray")

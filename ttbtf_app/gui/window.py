@@ -620,61 +620,48 @@ class MainWindow(QMainWindow):
         r = self.current
         path = path or dialogs.get_save_path(self, self._suggest(f"slice-v{v}-l{l}.png"),
                                              "Export slice", "PNG (*.png);;OpenEXR (*.exr)")
-        if not path:
+        ds = self.dataset
+        if r is None and ds.btf is None:
             return
-        try:
-            if r is not None:
-                img = np.asarray(r.compressed.image(v, l), dtype=np.float32)
-            elif self.dataset.btf is not None:
-                img = ses.original_image(self.dataset.btf, v, l)
-            else:
-                return
-            write_image(path, img, self.dataset.encoding, self.dataset.peak)
-            self._remember_folder(path)
-            self.status.showMessage(f"Saved {path}", 5000)
-        except (OSError, ValueError) as exc:
-            self._report_error("Cannot save the slice", str(exc))
+
+        def save(p: str) -> None:
+            img = (np.asarray(r.compressed.image(v, l), dtype=np.float32) if r is not None
+                   else ses.original_image(ds.btf, v, l))
+            write_image(p, img, ds.encoding, ds.peak)
+
+        self._save_with(save, path, "the slice")
 
     def export_chart(self, path: str | None = None) -> None:
         path = path or dialogs.get_save_path(self, self._suggest("charts.png"), "Export charts",
                                              "PNG (*.png);;SVG (*.svg)")
-        if path:
-            self._save_figure(self.charts.save, path)
+        self._save_with(self.charts.save, path, "the charts")
 
     def export_error_maps(self, path: str | None = None) -> None:
         path = path or dialogs.get_save_path(self, self._suggest("error-maps.png"),
                                              "Export error maps", "PNG (*.png);;SVG (*.svg)")
-        if path:
-            self._save_figure(self.error_maps.save, path)
-
-    def _save_figure(self, save: Any, path: str) -> None:
-        try:
-            save(path)
-            self._remember_folder(path)
-            self.status.showMessage(f"Saved {path}", 5000)
-        except (OSError, ValueError) as exc:
-            self._report_error("Cannot save the chart", str(exc))
+        self._save_with(self.error_maps.save, path, "the error maps")
 
     def export_screenshot(self, path: str | None = None) -> None:
         path = path or dialogs.get_save_path(self, self._suggest("view.png"),
                                              "Save 3-D screenshot", "PNG (*.png)")
-        if path:
-            try:
-                self.scene.save_screenshot(path)
-                self._remember_folder(path)
-                self.status.showMessage(f"Saved {path}", 5000)
-            except (OSError, ValueError, RuntimeError) as exc:
-                self._report_error("Cannot save the screenshot", str(exc))
+        self._save_with(self.scene.save_screenshot, path, "the screenshot")
 
     def export_csv(self, path: str | None = None) -> None:
         path = path or dialogs.get_save_path(self, self._suggest("results.csv"),
                                              "Export results", "CSV (*.csv)")
-        if path:
-            try:
-                write_csv(path, self.results_model.records())
-                self.status.showMessage(f"Saved {path}", 5000)
-            except OSError as exc:
-                self._report_error("Cannot save the table", str(exc))
+        self._save_with(lambda p: write_csv(p, self.results_model.records()), path, "the table")
+
+    def _save_with(self, save: Any, path: str | None, what: str) -> None:
+        """Run ``save(path)`` for a small synchronous export; failures go to a dialog."""
+        if not path:
+            return
+        try:
+            save(path)
+        except (OSError, ValueError, RuntimeError) as exc:
+            self._report_error(f"Cannot save {what}", f"{path}\n\n{exc}")
+            return
+        self._remember_folder(path)
+        self.status.showMessage(f"Saved {path}", 5000)
 
     # ---- errors, drag and drop, closing -------------------------------------------------
     def _report_error(self, title: str, message: str, dialog: bool = True) -> None:
