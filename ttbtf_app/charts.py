@@ -1,4 +1,4 @@
-"""Charts of compression results, drawn with matplotlib on a given Axes (no Qt).
+"""Charts of compression results, drawn with matplotlib on a given Axes (no Qt import).
 
 Shared by the desktop app and the command-line benchmarks. Each function takes an
 ``Axes`` and a list of result records: dicts with at least ``method`` and the metric
@@ -12,6 +12,7 @@ from collections.abc import Mapping, Sequence
 from typing import Any, Literal
 
 import numpy as np
+from matplotlib.ticker import NullFormatter
 
 __all__ = ["METHOD_STYLE", "SPEED_AXES", "rank_profile", "speed_accuracy"]
 
@@ -83,11 +84,19 @@ def speed_accuracy(ax: Any, results: Sequence[Record],
         drawn = True
     if log:
         ax.set_xscale("log")
+        ax.xaxis.set_minor_formatter(NullFormatter())  # minor labels collide on short ranges
+        xs_all = [float(r[x]) for r in results if _finite(r.get(x)) and float(r[x]) > 0]
+        if xs_all:
+            lo, hi = min(xs_all), max(xs_all)
+            if hi / lo < 10:  # show at least a decade so the points are not at the edges
+                mid = np.sqrt(lo * hi)
+                ax.set_xlim(mid / np.sqrt(10), mid * np.sqrt(10))
     ax.set_xlabel(label)
     ax.set_ylabel("PSNR (dB)")
     ax.set_title(f"PSNR against {label.split(':')[0].split(' (')[0]}", fontsize=9)
     ax.grid(True, which="both", alpha=0.3)
-    _legend_or_empty(ax, drawn, "lower right")
+    ax.margins(y=0.2)
+    _legend_or_empty(ax, drawn, "best")
 
 
 def rank_profile(ax: Any, results: Sequence[Record], axis_names: Sequence[str] = "xycvl"
@@ -122,6 +131,7 @@ def rank_profile(ax: Any, results: Sequence[Record], axis_names: Sequence[str] =
     ax.set_xlabel("mode")
     ax.set_ylabel("rank")
     ax.set_yscale("log")
+    ax.set_ylim(bottom=0.5)  # rank-1 bars stay visible
     ax.set_title("Rank profile (bars: Tucker per mode; lines: TT bonds)", fontsize=9)
     ax.grid(True, axis="y", alpha=0.3)
     _legend_or_empty(ax, any_drawn, "upper right")
