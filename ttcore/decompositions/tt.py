@@ -8,27 +8,39 @@ tensor's axes) chosen at compression time; every query of a
 
 Algorithm notes (see :func:`tt_svd`):
 
-- Each TT-SVD step truncates one unfolding. The truncation is computed from the
-  Gram matrix of the unfolding's short side (one ``syrk`` plus one ``eigh``,
-  far cheaper than a dense SVD of a wide matrix), in float32 when the error
-  budget of the step is large compared with float32 rounding, else in float64,
-  else by an exact float64 SVD.
+- Each TT-SVD step truncates one unfolding ``M`` (``m x n``, short side ``s``).
+  The basis comes from the Gram matrix of the short side (one ``syrk``): a full
+  ``eigh`` for small ``s``, a randomized subspace iteration on the Gram (a few
+  GEMMs) when ``s >= 1024`` and the needed rank is a small part of ``s``, and
+  an adaptive randomized range finder on ``M`` itself (blocked QB) when ``s``
+  is too large for a Gram matrix (``s > 8192``, e.g. the second unfolding of a
+  full-size BTF). Float32 is used when the step's budget is at least ``1e-4``
+  of ``||M||^2`` (float32 rounding of the measured energy is then far below the
+  budget), float64 below that, and an exact float64 SVD when even a float64
+  Gram could not resolve the tail (``< 1e-11``, e.g. ``eps = 0``).
 - Whatever method picked the basis, the discarded energy is *measured*:
-  ``||M||^2 - ||U^T M||^2`` with an orthonormal ``U``, accumulated in float64.
+  ``||M||^2 - ||U^T M||^2`` with an orthonormal ``U`` (re-orthonormalised in
+  float64), accumulated in float64. If it exceeds the step's budget the rank
+  grows until it fits, so the guarantee never rests on estimated eigenvalues.
   The reported ``error`` is the root of the summed measured energies over
-  ``||A||``, which is the exact TT error up to float rounding because the left
-  cores are orthonormal. If the measured energy exceeds the step's budget the
-  rank grows until it fits (the guarantee never rests on the eigenvalues).
+  ``||A||``: the exact TT error, because the left cores are orthonormal, up to
+  float rounding (the measurement has an absolute floor of about
+  ``sqrt(N * 1e-7)`` in float32 and the cores are rounded to float32 once).
 - The input is read in blocks converted to the compute dtype on the fly, so a
-  uint8 input never gets a full-size float32 copy; a mode order is applied by a
-  strided view, not a permuted copy.
+  uint8 input never gets a full-size float32 copy, and a mode order is applied
+  by a strided view, not a permuted copy. Each step checks its planned working
+  set (from the shapes and the worst-case rank) with
+  :func:`ttcore._validate.check_memory` before it allocates.
+- Progress is reported between blocks of every pass (Gram, projection, range
+  finder), so cancellation takes effect within one block's work; the only
+  uninterruptible calls are LAPACK's (one ``eigh`` of at most ``8192 x 8192``).
 """
 
 from __future__ import annotations
 
 import logging
 import math
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from typing import Any, Literal
 
 import numpy as np
@@ -55,6 +67,11 @@ _GRAM32_MIN_BUDGET = 1e-4
 _GRAM64_MIN_BUDGET = 1e-11
 #: Largest cache of a prefix/suffix product kept for random access (elements).
 _CACHE_ELEMS = 1 << 22
+#: Gram matrices at least this large get a randomized partial eigensolver first.
+_PARTIAL_EIGH_MIN = 1024
+_PARTIAL_K_MIN = 64
+#: Short sides above this use the randomized range finder instead of a Gram matrix.
+_GRAM_MAX = 8192
 _FLOAT16_MAX = float(np.finfo(np.float16).max)
 
 
@@ -84,17 +101,33 @@ class _Matrix:
         """The whole matrix in ``dtype`` (a view when possible)."""
         return np.ascontiguousarray(self.tensor, dtype=dtype).reshape(self.m, self.n)
 
-    def col_blocks(self, dtype: np.dtype, max_elems: int = _BLOCK_ELEMS
+    def col_blocks(self, dtype: np.dtype, max_elems: int | None = None
                    ) -> Iterator[tuple[int, int, np.ndarray]]:
-        """Yield ``(c0, c1, block)`` with ``block = M[:, c0:c1]`` as C-contiguous ``dtype``."""
+        """Yield ``(c0, c1, block)`` with ``block = M[:, c0:c1]`` in ``dtype``.
+
+        A block is a view when no conversion is needed; a converted block lives
+        in a buffer that is reused for the next block, so consume each block
+        before advancing the iterator.
+        """
         t, m = self.tensor, self.m
-        dims = t.shape[1:]
-        if t.ndim == 2 and t.flags.c_contiguous and t.dtype == dtype:
+        max_elems = _BLOCK_ELEMS if max_elems is None else max_elems
+        if t.ndim > 2 and t.flags.c_contiguous:
+            t = t.reshape(m, self.n)  # a view: long contiguous rows convert fastest
+        buf: np.ndarray | None = None
+        if t.ndim == 2:
             step = max(1, max_elems // max(1, m))
             for c0 in range(0, self.n, step):
                 c1 = min(self.n, c0 + step)
-                yield c0, c1, t[:, c0:c1]
+                view = t[:, c0:c1]
+                if view.dtype == dtype:
+                    yield c0, c1, view
+                    continue
+                if buf is None or buf.shape[1] != c1 - c0:
+                    buf = np.empty((m, c1 - c0), dtype=dtype)
+                buf[...] = view
+                yield c0, c1, buf
             return
+        dims = t.shape[1:]
         # smallest j such that one index range along dims[j] keeps blocks small
         inner = 1
         j = len(dims)
@@ -112,12 +145,33 @@ class _Matrix:
             for a in range(0, dims[j], step):
                 b = min(dims[j], a + step)
                 blk = t[(slice(None),) + outer + (slice(a, b),)]
-                blk = np.ascontiguousarray(blk, dtype=dtype).reshape(m, -1)
-                yield (base + a) * inner, (base + b) * inner, blk
+                if buf is None or buf.shape != blk.shape:
+                    buf = np.empty(blk.shape, dtype=dtype)
+                buf[...] = blk  # strided gather + cast in one pass, into a reused buffer
+                yield (base + a) * inner, (base + b) * inner, buf.reshape(m, -1)
 
-    def row_blocks(self, dtype: np.dtype, max_elems: int = _BLOCK_ELEMS
+    def matmul(self, x: np.ndarray, tick: Callable[[], None] | None = None) -> np.ndarray:
+        """``M @ x`` for ``x`` of shape ``(n, b)``, block by block in ``x``'s dtype."""
+        out = np.zeros((self.m, x.shape[1]), dtype=x.dtype)
+        for a, b, blk in self.col_blocks(x.dtype):
+            out += blk @ x[a:b]
+            if tick is not None:
+                tick()
+        return out
+
+    def rmatmul(self, y: np.ndarray, tick: Callable[[], None] | None = None) -> np.ndarray:
+        """``M.T @ y`` for ``y`` of shape ``(m, b)``, block by block in ``y``'s dtype."""
+        out = np.empty((self.n, y.shape[1]), dtype=y.dtype)
+        for a, b, blk in self.col_blocks(y.dtype):
+            out[a:b] = blk.T @ y
+            if tick is not None:
+                tick()
+        return out
+
+    def row_blocks(self, dtype: np.dtype, max_elems: int | None = None
                    ) -> Iterator[tuple[int, int, np.ndarray]]:
         """Yield ``(r0, r1, block)`` with ``block = M[r0:r1]`` as C-contiguous ``dtype``."""
+        max_elems = _BLOCK_ELEMS if max_elems is None else max_elems
         step = max(1, max_elems // max(1, self.n))
         for r0 in range(0, self.m, step):
             r1 = min(self.m, r0 + step)
@@ -130,8 +184,8 @@ def _sq_norm(a: np.ndarray, chunk: int = 1 << 22) -> float:
     flat = a.reshape(-1)
     total = 0.0
     for s in range(0, flat.size, chunk):
-        part = flat[s:s + chunk].astype(np.float64)
-        total += float(part @ part)
+        part = flat[s:s + chunk]
+        total += float(np.einsum("i,i->", part, part, dtype=np.float64))
     return total
 
 
@@ -176,6 +230,46 @@ def _select_rank(eigvals_desc: np.ndarray, norm2: float, allowance: float,
     return r, capped
 
 
+def _subspace_eigh(gram: np.ndarray, k: int, iters: int = 2) -> tuple[np.ndarray, np.ndarray]:
+    """Top-``k`` eigenpairs of a symmetric PSD matrix by randomized subspace iteration.
+
+    Rayleigh-Ritz on the subspace after ``iters`` power steps; Ritz values
+    never exceed the true eigenvalues, so a tail predicted from them errs on
+    the safe side. Deterministic (fixed seed).
+    """
+    s = gram.shape[0]
+    rng = np.random.default_rng(0x5EED)
+    q = np.linalg.qr(gram @ rng.standard_normal((s, k)).astype(gram.dtype))[0]
+    for _ in range(iters):
+        q = np.linalg.qr(gram @ q)[0]
+    t = q.T @ (gram @ q)
+    t = (t + t.T) * 0.5
+    lam, w = scipy.linalg.eigh(t, check_finite=False)
+    return lam[::-1], q @ w[:, ::-1]
+
+
+def _eigh_desc(gram: np.ndarray, norm2: float, allowance: float, max_rank: int | None,
+               full: bool = False) -> tuple[np.ndarray, np.ndarray, bool]:
+    """Eigenpairs of the Gram matrix in descending order, possibly only the leading ones.
+
+    For large matrices whose needed rank is a small part of the size, a
+    randomized subspace iteration (a few GEMMs) replaces the full ``eigh``
+    (whose tridiagonalisation is slow, memory-bound BLAS-2). The subspace grows
+    until the predicted rank uses at most 80% of it. Returns ``(lam, vec, partial)``.
+    """
+    s = gram.shape[0]
+    if not full and s >= _PARTIAL_EIGH_MIN:
+        k = max(_PARTIAL_K_MIN, s // 8)
+        while 2 * k < s:
+            lam, vec = _subspace_eigh(gram, k)
+            r, capped = _select_rank(lam, norm2, allowance, max_rank)
+            if r <= 0.8 * k:
+                return lam, vec, True
+            k *= 2
+    lam, vec = scipy.linalg.eigh(gram, overwrite_a=not full, check_finite=False, driver="evd")
+    return lam[::-1], vec[:, ::-1], False
+
+
 def _truncate(mat: _Matrix, norm2: float | None, rel: float, max_rank: int | None,
               dtype: np.dtype, progress: ProgressCallback | None, label: str) -> _Truncation:
     """Truncate ``mat`` to the smallest rank whose measured discarded energy fits the budget.
@@ -193,6 +287,8 @@ def _truncate(mat: _Matrix, norm2: float | None, rel: float, max_rank: int | Non
         gdtype = np.dtype(np.float64)
     else:
         return _truncate_svd(mat, rel, max_rank, dtype, progress, label)
+    if s > _GRAM_MAX:
+        return _truncate_rand(mat, norm2, rel, max_rank, dtype, gdtype, progress, label)
 
     itemsize = gdtype.itemsize
     # Gram (float64 accumulation when small), eigh copy + vectors + workspace, output <= M
@@ -216,26 +312,27 @@ def _truncate(mat: _Matrix, norm2: float | None, rel: float, max_rank: int | Non
     allowance = rel * norm2
     gram = gram.astype(gdtype, copy=False)
     report(progress, 0.6, f"{label}: eigendecomposition ({s} x {s})")
-    lam, vec = scipy.linalg.eigh(gram, overwrite_a=True, check_finite=False, driver="evd")
-    del gram
-    lam, vec = lam[::-1], vec[:, ::-1]
+    lam, vec, partial = _eigh_desc(gram, norm2, allowance, max_rank)
     r, capped = _select_rank(lam, norm2, allowance, max_rank)
+    if not capped:  # a small margin over the eigenvalue estimate; measured energies trim it
+        r = min(vec.shape[1], r + max(1, r // 50), max_rank or s)
     report(progress, 0.8, f"{label}: projecting onto rank {r}")
 
     while True:
-        # project in the Gram's precision; measure ||U^T M||^2 before the cast to ``dtype``
+        # project in the Gram's precision; measure the energy of every row of C = U^T M
+        # (exact per basis vector because U is orthonormal) before the cast to ``dtype``
+        row_e = np.zeros(r)
         if wide:
             u = vec[:, :r]
             if gdtype == np.float32:
                 u = _orthonormalize(u)
             u = np.ascontiguousarray(u, dtype=gdtype)
             c = np.empty((r, n), dtype=dtype)
-            kept = 0.0
             for a, b, blk in mat.col_blocks(gdtype):
                 part = u.T @ blk
-                kept += _sq_norm(part)
+                row_e += np.einsum("ij,ij->i", part, part, dtype=np.float64)
                 c[:, a:b] = part
-            u = u.astype(dtype, copy=False)
+                report(progress, 0.8 + 0.2 * b / n, f"{label}: projecting onto rank {r}")
         else:
             v = np.ascontiguousarray(vec[:, :r], dtype=gdtype)
             w = np.empty((m, r), dtype=gdtype)
@@ -247,9 +344,17 @@ def _truncate(mat: _Matrix, norm2: float | None, rel: float, max_rank: int | Non
             c_acc = np.zeros((r, n), dtype=gdtype)
             for a, b, blk in mat.row_blocks(gdtype):
                 c_acc += u[a:b].T @ blk
-            kept = _sq_norm(c_acc)
+            row_e = np.einsum("ij,ij->i", c_acc, c_acc, dtype=np.float64)
             c = c_acc.astype(dtype, copy=False)
-            u = u.astype(dtype, copy=False)
+        cum = np.cumsum(row_e)
+        kept = float(cum[-1])
+        if not capped:
+            # drop trailing basis vectors the measured energies show are not needed
+            fits = np.flatnonzero(norm2 - cum <= allowance)
+            if fits.size and fits[0] + 1 < r:
+                r = int(fits[0]) + 1
+                u, c, kept = u[:, :r], c[:r], float(cum[r - 1])
+        u = np.ascontiguousarray(u, dtype=dtype)
         if r >= s:  # a complete orthonormal basis discards nothing (no float32 noise floor)
             kept = norm2
         discarded = max(0.0, norm2 - kept)
@@ -264,10 +369,97 @@ def _truncate(mat: _Matrix, norm2: float | None, rel: float, max_rank: int | Non
                 break
         log.debug("%s: measured tail %.3g > budget %.3g at rank %d; trying %d",
                   label, discarded, allowance, r, new_r)
+        if new_r > vec.shape[1]:  # the partial eigenbasis is exhausted: complete it
+            lam, vec, partial = _eigh_desc(gram, norm2, allowance, max_rank, full=True)
         r = new_r
-    method = "gram32" if gdtype == np.float32 else "gram64"
+    del gram
+    method = ("gram32" if gdtype == np.float32 else "gram64") + ("r" if partial else "")
     return _Truncation(u, c, norm2, kept, capped and discarded > allowance, method,
                        same_values=gdtype == dtype and r < s)
+
+
+def _orth_against(y: np.ndarray, q: np.ndarray | None) -> np.ndarray:
+    """Orthonormal basis of ``y`` after removing its part in ``range(q)`` (twice, for stability)."""
+    if q is not None and q.shape[1]:
+        for _ in range(2):
+            y = y - q @ (q.T @ y)
+    return np.linalg.qr(y)[0]
+
+
+def _truncate_rand(mat: _Matrix, norm2: float | None, rel: float, max_rank: int | None,
+                   dtype: np.dtype, gdtype: np.dtype, progress: ProgressCallback | None,
+                   label: str, power: int = 1, block: int = 256) -> _Truncation:
+    """Adaptive randomized range finder (blocked QB with an exact error indicator).
+
+    Builds an orthonormal ``Q`` block by block (Gaussian test matrix, ``power``
+    subspace iterations, re-orthogonalised against the previous blocks) until
+    ``||M||^2 - ||Q^T M||^2`` - the energy outside ``range(Q)``, exact because
+    ``Q`` is orthonormal - is at most half the budget, then truncates
+    ``B = Q^T M`` optimally with a small SVD. The discarded energy is
+    ``(||M||^2 - ||B||^2) + sum of the dropped singular values of B squared``:
+    both terms are measured, neither is estimated. Used when the short side is
+    too large for a Gram matrix (the full-size BTF's second unfolding).
+    """
+    m, n = mat.shape
+    s = min(m, n)
+    k_cap = s if max_rank is None else min(s, max_rank + max(16, max_rank // 10))
+    def plan(k: int, step: int) -> None:
+        # Q and B at rank k + step, the new block's temporaries, the final SVD of B
+        kk = k + step
+        work = gdtype.itemsize * (kk * (m + n) * 2 + 4 * step * (m + n) + kk * kk
+                                  + 2 * _BLOCK_ELEMS)
+        check_memory(int(work), f"{label} (randomized range finder, rank {kk})")
+    if norm2 is None:
+        norm2 = sum(_sq_norm(blk) for _, _, blk in mat.col_blocks(gdtype))
+    allowance = rel * norm2
+    rng = np.random.default_rng(0x5EED)
+    q: np.ndarray | None = None
+    b_rows: list[np.ndarray] = []
+    captured = 0.0
+    step = min(block, k_cap)
+
+    def tick() -> None:
+        k_now = 0 if q is None else q.shape[1]
+        report(progress, 0.9 * min(1.0, k_now / max(1, k_cap)), f"{label}: range finder, "
+               f"rank {k_now}")
+
+    while True:
+        plan(0 if q is None else q.shape[1], step)  # refused before it allocates
+        y = mat.matmul(rng.standard_normal((n, step)).astype(gdtype), tick)
+        for _ in range(power):
+            y = _orth_against(y, q)
+            y = mat.matmul(_orth_against(mat.rmatmul(y, tick), None), tick)
+        qi = _orth_against(y, q)
+        bi = mat.rmatmul(qi, tick).T  # Q_i^T M
+        q = qi if q is None else np.hstack([q, qi])
+        b_rows.append(bi)
+        captured += _sq_norm(bi)
+        k = q.shape[1]
+        outside = max(0.0, norm2 - captured)
+        log.debug("%s: range finder rank %d, energy outside %.3g (budget %.3g)", label, k,
+                  outside, allowance)
+        if outside <= 0.5 * allowance or k >= k_cap:
+            break
+        step = min(k_cap - k, 2 * step)
+    bmat = np.vstack(b_rows)
+    del b_rows
+    ub, sb, vbt = scipy.linalg.svd(bmat, full_matrices=False, check_finite=False)
+    del bmat
+    sb2 = sb.astype(np.float64) ** 2
+    outside = max(0.0, norm2 - captured)
+    tails = outside + (np.sum(sb2) - np.cumsum(sb2))  # discarded at rank 1, 2, ...
+    fits = np.flatnonzero(tails <= allowance)
+    r = int(fits[0]) + 1 if fits.size else len(sb)
+    capped = False
+    if max_rank is not None and r > max_rank:
+        r, capped = max_rank, True
+    u = _orthonormalize(q @ ub[:, :r]) if gdtype == np.float32 else q @ ub[:, :r]
+    c = (sb[:r, None] * vbt[:r]).astype(dtype)
+    discarded = float(outside + np.sum(sb2[r:]))
+    report(progress, 1.0, f"{label}: rank {r}")
+    return _Truncation(np.ascontiguousarray(u, dtype=dtype), c, norm2,
+                       max(0.0, norm2 - discarded), capped and discarded > allowance,
+                       "rand32" if gdtype == np.float32 else "rand64", same_values=False)
 
 
 def _truncate_svd(mat: _Matrix, rel: float, max_rank: int | None,
@@ -559,11 +751,13 @@ class TensorTrain(Decomposition):
         After :func:`tt_svd` it is exact (the root of the summed discarded
         energies; the left cores are orthonormal so nothing else contributes).
         After :meth:`round` it is an **upper bound**, ``e1 + e2 ||TT1|| / ||A||``
-        by the triangle inequality (``e1`` the error before rounding, ``e2`` the
-        exact rounding error relative to the rounded TT): the two error tensors
-        are not orthogonal in general, so neither their Pythagorean sum
-        ``sqrt(e1^2 + e2^2)`` nor any other cheap formula is exact; then
-        ``error_exact`` is ``False``.
+        by the triangle inequality (``e1`` the error before rounding, including
+        any ``storage_error`` of the rounded TT, ``e2`` the exact rounding error
+        relative to the rounded TT): the two error tensors are not orthogonal in
+        general, so neither their Pythagorean sum ``sqrt(e1^2 + e2^2)`` nor any
+        other cheap formula is exact; then ``error_exact`` is ``False``. Only a
+        comparison with the dense original (``ttcore.metrics.relative_error``)
+        gives the exact value then.
     rounding_error : float
         Exact ``||TT_before - TT_after|| / ||TT_before||`` of the last
         :meth:`round` (0 for a TT straight from :func:`tt_svd`).
@@ -694,44 +888,105 @@ class TensorTrain(Decomposition):
         return got
 
     def _right(self, b: int) -> np.ndarray:
-        """Suffix product of cores ``b..N-1`` as ``(R_b, I_b ... I_{N-1})``."""
+        """Suffix product of cores ``b..N-1``, transposed: ``(I_b ... I_{N-1}, R_b)``.
+
+        Stored with the multi-index as rows so a batch of queries gathers rows.
+        """
         n_cores = len(self._cores)
         if b == n_cores - 1:
-            return self._fcores[b][:, :, 0]
+            got = self._right_cache.get(b)
+            if got is None:
+                got = np.ascontiguousarray(self._fcores[b][:, :, 0].T)
+                self._right_cache[b] = got
+            return got
         got = self._right_cache.get(b)
         if got is None:
-            nxt = self._right(b + 1)
+            nxt = self._right(b + 1)  # (P', R_{b+1})
             core = self._fcores[b]
             r, n, s = core.shape
-            got = (core.reshape(r * n, s) @ nxt).reshape(r, -1)
+            prod = nxt @ core.reshape(r * n, s).T  # (P', r * n)
+            got = np.ascontiguousarray(
+                prod.reshape(-1, r, n).transpose(2, 0, 1)).reshape(-1, r)  # (n * P', r)
             self._right_cache[b] = got
         return got
 
-    def _split(self, lo: int, hi: int) -> tuple[int, int]:
-        """Cached prefix length ``a <= lo`` and suffix start ``b >= hi`` for random access."""
+    #: Largest prefix/suffix product cached for random access, in elements (float32: 16 MiB).
+    cache_limit: int = _CACHE_ELEMS
+    #: Cost of one extra GEMM call in multiply-adds (Python and BLAS call overhead).
+    _CALL_COST = 25_000
+
+    def _plan(self, fibre: int | None, mrows: int) -> tuple[int, int, bool]:
+        """Cheapest ``(a, b, expand)`` for ``mrows`` queries.
+
+        Cores ``0..a-1`` are answered by a cached prefix product, cores
+        ``b..N-1`` by a cached suffix product, the cores between by one GEMM
+        per distinct index. A fibre is either carried through the middle cores
+        (``expand=False``) or expanded into one query per fibre entry so it can
+        come from a cache too (``expand=True``). Caches are built once and kept.
+        """
         dims = [c.shape[1] for c in self._cores]
         ranks = [c.shape[0] for c in self._cores] + [1]
-        a, size = 0, 1
-        while a < lo and size * dims[a] * ranks[a + 1] <= _CACHE_ELEMS:
-            size *= dims[a]
-            a += 1
         n_cores = len(dims)
-        b, size = n_cores, 1
-        while b > max(hi, a) and size * dims[b - 1] * ranks[b - 1] <= _CACHE_ELEMS:
-            size *= dims[b - 1]
-            b -= 1
-        return a, b
+        limit = self.cache_limit
+        left_ok = [True, True]
+        size = dims[0]
+        for a in range(2, n_cores + 1):
+            size *= dims[a - 1]
+            left_ok.append(size * ranks[a] <= limit)
+        right_ok = [False] * (n_cores + 1)
+        right_ok[n_cores] = right_ok[n_cores - 1] = True
+        size = dims[n_cores - 1]
+        for b in range(n_cores - 2, -1, -1):
+            size *= dims[b]
+            right_ok[b] = size * ranks[b] <= limit
+
+        def cost(a: int, b: int, rows: int, fib: int | None) -> float:
+            total = float(rows) * ranks[a]  # gathering the prefix rows
+            rep = 1
+            for k in range(a, b):
+                if k == fib:
+                    total += rows * ranks[k] * dims[k] * ranks[k + 1] + self._CALL_COST
+                    rep = dims[k]
+                else:
+                    total += rows * rep * ranks[k] * ranks[k + 1]
+                    total += min(rows * rep, dims[k]) * self._CALL_COST
+            return total + rows * rep * ranks[b]  # the final dot with the suffix
+
+        best: tuple[float, int, int, bool] = (math.inf, 1, n_cores, False)
+        options = [(False, fibre)] if fibre is None else [(False, fibre), (True, None)]
+        for expand, fib in options:
+            rows = mrows * (dims[fibre] if expand and fibre is not None else 1)
+            for a in range(0, n_cores + 1):
+                if not left_ok[a] or (fib is not None and a > fib):
+                    continue
+                for b in range(a, n_cores + 1):
+                    if not right_ok[b] or (fib is not None and b <= fib):
+                        continue
+                    c = cost(a, b, rows, fib)
+                    if c < best[0]:
+                        best = (c, a, b, expand)
+        return best[1], best[2], best[3]
 
     def _eval_tt(self, t: np.ndarray, fibre: int | None = None) -> np.ndarray:
         """Values (or fibres along TT position ``fibre``) at TT-ordered indices ``t``."""
         cores = self._fcores
-        n_cores = len(cores)
         dims = [c.shape[1] for c in cores]
         mrows = t.shape[0]
         if mrows == 0:
             return np.empty((0, dims[fibre]) if fibre is not None else (0,), cores[0].dtype)
-        lo, hi = (fibre, fibre + 1) if fibre is not None else (n_cores, n_cores)
-        a, b = self._split(lo, hi)
+        a, b, expand = self._plan(fibre, mrows)
+        if expand and fibre is not None:
+            n = dims[fibre]
+            t = np.repeat(t, n, axis=0)
+            t[:, fibre] = np.tile(np.arange(n), mrows)
+            return self._chain(t, a, b, None).reshape(mrows, n)
+        return self._chain(t, a, b, fibre)
+
+    def _chain(self, t: np.ndarray, a: int, b: int, fibre: int | None) -> np.ndarray:
+        cores = self._fcores
+        n_cores = len(cores)
+        dims = [c.shape[1] for c in cores]
+        mrows = t.shape[0]
         if a > 0:
             lin = np.ravel_multi_index(tuple(t[:, :a].T), dims[:a]) if a > 1 else t[:, 0]
             v = self._left(a)[lin]
@@ -750,7 +1005,7 @@ class TensorTrain(Decomposition):
         if b < n_cores:
             lin = np.ravel_multi_index(tuple(t[:, b:].T), dims[b:]) if b < n_cores - 1 \
                 else t[:, b]
-            w = self._right(b)[:, lin].T  # (M, R_b)
+            w = self._right(b)[lin]  # (M, R_b)
         else:
             w = None
         if fibre is not None:
@@ -968,14 +1223,16 @@ class TensorTrain(Decomposition):
             cores[k - 1] = np.tensordot(cores[k - 1], rr.T, axes=(2, 0))
             report(progress, 0.3 * (n_cores - k) / n_cores, "TT rounding: orthogonalising")
         norm2 = _sq_norm(cores[0])
+        # what this TT (as stored, storage cast included) is known to be away from the original
+        base = None if self.error is None else self.error + self.storage_error
         if relative_to == "original":
-            if self.error is None or self.norm is None:
+            if base is None or self.norm is None:
                 raise ValueError("relative_to='original' needs a TT with known error and norm")
-            if eps < self.error:
+            if eps < base:
                 raise ValueError(
-                    f"eps {eps:g} is below this TT's error {self.error:g} against the original; "
+                    f"eps {eps:g} is below this TT's error {base:g} against the original; "
                     "a rounding cannot reduce the error")
-            allowed = (eps - self.error) * self.norm
+            allowed = (eps - base) * self.norm
             total = allowed * allowed
         elif relative_to == "self":
             total = eps * eps * norm2
@@ -1001,13 +1258,13 @@ class TensorTrain(Decomposition):
         # ranks never increase: a QR can only keep or lower them, truncation too
         out_dtype = self._fcores[0].dtype
         new_cores = [c.astype(out_dtype) for c in cores]
-        if self.error is None:
+        if base is None:
             error = None
         elif self.norm and spent > 0:
-            error = self.error + math.sqrt(spent) / self.norm
+            error = base + math.sqrt(spent) / self.norm
         else:
-            error = self.error
-        exact = self.error_exact and spent == 0.0
+            error = base
+        exact = self.error_exact and spent == 0.0 and self.storage_error == 0.0
         report(progress, 1.0, "TT rounding: done")
         return TensorTrain(new_cores, self._order, error=error, error_exact=exact,
                            norm=self.norm, rank_capped=self.rank_capped or capped,
