@@ -52,6 +52,11 @@ def test_tt_and_tucker_jobs_add_rows(qtbot, loaded):
     assert w.scene.texture_image("tt") is not None
     assert w.scene.texture_image("error") is not None
     assert len(w.charts.ax_speed.lines) >= 2
+    # selecting a row drives the views: the error map follows the selected result
+    assert w.current.method == "tucker"
+    with qtbot.waitSignal(w.frame_shown, timeout=TIMEOUT):
+        w.table.selectRow(0)
+    assert w.current.method == "tt" and w._spatial[1].startswith("TT:")
     # sorting by PSNR through the proxy keeps rows intact
     w.table.sortByColumn(6, Qt.SortOrder.DescendingOrder)
     top = w.results_proxy.mapToSource(w.results_proxy.index(0, 0)).row()
@@ -347,3 +352,15 @@ def test_inspect_a_compressed_file_without_its_source(qtbot, make_window, tmp_pa
     assert w2.scene.texture_image("original") is None  # no original to show or compare with
     assert "Storage" in dict(w2.dataset.facts())
     assert w2.run_jobs() == [] and "Nothing to compress" in w2.errors[-1][0]
+
+
+def test_a_result_for_a_dataset_no_longer_open_is_dropped(qtbot, loaded, gate):
+    w = loaded
+    w.compression.set_method("tt")
+    job = w.run_jobs()[0]
+    qtbot.waitUntil(gate.entered.is_set, timeout=TIMEOUT)
+    open_default(qtbot, w)  # a new dataset while the job runs
+    gate.release.set()
+    qtbot.waitUntil(lambda: job.state == DONE, timeout=TIMEOUT)
+    assert w.results_model.rowCount() == 0
+    assert "no longer open" in w.statusBar().currentMessage()

@@ -77,6 +77,7 @@ class Job(QObject):
         self.worker: GeneratorWorker | None = None
         self.error_title = "Job failed"  # what the window says when it fails
         self.path: str | None = None  # the file the job reads or writes, if any
+        self.context: Any = None  # what the job was started for (the window's dataset)
 
     @property
     def active(self) -> bool:

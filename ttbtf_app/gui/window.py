@@ -468,15 +468,20 @@ class MainWindow(QMainWindow):
         btf = self.dataset.btf
         out = []
         for spec in specs or self.compression.specs():
-            out.append(self.jobs.submit(spec.describe(),
-                                        lambda progress, s=spec: ses.run_job(btf, s, progress)))
+            job = self.jobs.submit(spec.describe(),
+                                   lambda progress, s=spec: ses.run_job(btf, s, progress))
+            job.context = self.dataset
+            out.append(job)
         self.status.showMessage(f"Queued {len(out)} job(s)", 3000)
         return out
 
     def _job_finished(self, job: Job) -> None:
         if self._closed:
             return
-        if job.state == DONE and job.kind == "compress":
+        if job.state == DONE and job.kind == "compress" and job.context is not self.dataset:
+            self.status.showMessage(f"Finished: {job.title} (for a dataset no longer open: "
+                                    "result dropped)", 8000)
+        elif job.state == DONE and job.kind == "compress":
             self._add_results(job.value)
             self.status.showMessage(f"Finished: {job.title}", 5000)
         elif job.state == DONE and job.kind == "save":
