@@ -24,12 +24,6 @@ def pytest_report_header(config: Any) -> str:
     return f"ttbtf app tests: stand-ins for {', '.join(STOOD_IN) or 'nothing'}"
 
 
-@pytest.fixture(autouse=True)
-def _private_cache(tmp_path_factory: Any, monkeypatch: pytest.MonkeyPatch) -> None:
-    """ttcore's BTF conversion cache goes to a temporary folder, never the user's."""
-    monkeypatch.setenv("TTBTF_CACHE_DIR", str(tmp_path_factory.getbasetemp() / "cache"))
-
-
 @pytest.fixture
 def settings(tmp_path: Any) -> Any:
     from ttbtf_app.gui.settings import Settings
