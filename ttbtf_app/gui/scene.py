@@ -248,7 +248,7 @@ class Scene:
         if self._mesh_name == "plane":
             cam.position, cam.focal_point, cam.up = (0, -0.9, 1.9), (0, 0, 0), (0, 1, 0)
         elif self._mesh_name == "cloth":
-            cam.position, cam.focal_point, cam.up = (0, -1.3, 1.7), (0, 0, -0.15), (0, 0, 1)
+            cam.position, cam.focal_point, cam.up = (1.0, -1.3, 1.1), (0, 0, -0.25), (0, 0, 1)
         else:
             cam.position, cam.focal_point, cam.up = (0, -2.2, 0.9), (0, 0, 0), (0, 0, 1)
         self.fit_camera()
