@@ -133,6 +133,11 @@ class Scene:
         return self._mesh_name
 
     @property
+    def mesh(self) -> pv.PolyData:
+        """The shown mesh (points, normals, texture coordinates), shared by all viewports."""
+        return self._mesh
+
+    @property
     def layout(self) -> str:
         return self._layout
 
