@@ -364,3 +364,27 @@ def test_a_result_for_a_dataset_no_longer_open_is_dropped(qtbot, loaded, gate):
     qtbot.waitUntil(lambda: job.state == DONE, timeout=TIMEOUT)
     assert w.results_model.rowCount() == 0
     assert "no longer open" in w.statusBar().currentMessage()
+
+
+def test_library_meshes_and_layouts(qtbot, window):
+    w = window
+    lib = [a for a in w.library_menu.actions()]
+    assert len(lib) >= 2
+    with qtbot.waitSignals([w.dataset_changed, w.frame_shown], timeout=TIMEOUT):
+        lib[1].trigger()
+    assert w.dataset.name == lib[1].text()
+    for k in range(w.mesh_combo.count()):
+        w.mesh_combo.setCurrentIndex(k)
+        img = w.scene.slot_image("original")
+        assert img.std() > 2 and background_fraction(img) < 0.95, w.mesh_combo.currentData()
+    with qtbot.waitActive(w):  # shortcuts reach the active window only
+        w.activateWindow()
+    w.table.setFocus()
+    qtbot.keyClick(w.table, Qt.Key.Key_2, Qt.KeyboardModifier.ControlModifier)
+    assert w.scene.layout == "original"
+    full = w.scene.image()
+    assert background_fraction(full) < 0.9
+    qtbot.keyClick(w.table, Qt.Key.Key_1, Qt.KeyboardModifier.ControlModifier)
+    assert w.scene.layout == "compare"
+    qtbot.mouseClick(w.reset_camera, Qt.MouseButton.LeftButton)
+    assert w.scene.slot_image("original").std() > 2
