@@ -323,8 +323,10 @@ def test_a_failing_job_shows_its_message_in_the_window(qtbot, loaded, monkeypatc
     assert w.results_model.rowCount() == 0 and w.isVisible()
 
 
-def test_tucker_with_matched_tt1_tt2(qtbot, loaded):
-    w = loaded
+def test_tucker_with_matched_tt1_tt2(qtbot, window):
+    w = window
+    w.size_spin.setValue(8)  # matching bisects over TT roundings: keep it tiny
+    open_default(qtbot, w)
     w.compression.set_method("tucker")
     w.compression.match_tt.setChecked(True)
     run_and_wait(qtbot, w, "tucker", 3)
