@@ -239,7 +239,7 @@ class MainWindow(QMainWindow):
         sf = QFormLayout()
         self.size_spin = QSpinBox()
         self.size_spin.setRange(4, 256)
-        self.size_spin.setValue(size or self.settings.get("data/size", 32, int))
+        self.size_spin.setValue(size or self.settings.get("data/size", 64, int))
         self.size_spin.setToolTip("Texels per side of the built-in and synthetic materials "
                                   "(applies to the next one opened)")
         sf.addRow("Synthetic size:", self.size_spin)
