@@ -213,6 +213,7 @@ class MainWindow(QMainWindow):
         self.table.setSelectionMode(QAbstractItemView.SelectionMode.ExtendedSelection)
         self.table.horizontalHeader().setSectionResizeMode(QHeaderView.ResizeMode.Interactive)
         self.table.setToolTip("One row per result; select rows to show them in the views")
+        self.table.resizeColumnsToContents()
         tl.addWidget(self.table, 1)
         self.filter.textChanged.connect(self.results_proxy.setFilterFixedString)
         self.export_csv_button.clicked.connect(self.export_csv)
