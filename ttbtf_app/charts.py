@@ -12,7 +12,7 @@ from collections.abc import Mapping, Sequence
 from typing import Any, Literal
 
 import numpy as np
-from matplotlib.ticker import NullFormatter
+from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
 
 __all__ = ["METHOD_STYLE", "SPEED_AXES", "rank_profile", "speed_accuracy"]
 
@@ -84,7 +84,10 @@ def speed_accuracy(ax: Any, results: Sequence[Record],
         drawn = True
     if log:
         ax.set_xscale("log")
-        ax.xaxis.set_minor_formatter(NullFormatter())  # minor labels collide on short ranges
+        # ticks at 1, 2, 5 per decade with short labels; minor labels collide on short ranges
+        ax.xaxis.set_major_locator(LogLocator(base=10, subs=(1.0, 2.0, 5.0)))
+        ax.xaxis.set_major_formatter(FuncFormatter(lambda v, _pos: f"{v:.3g}"))
+        ax.xaxis.set_minor_formatter(NullFormatter())
         xs_all = [float(r[x]) for r in results if _finite(r.get(x)) and float(r[x]) > 0]
         if xs_all:
             lo, hi = min(xs_all), max(xs_all)
@@ -131,10 +134,11 @@ def rank_profile(ax: Any, results: Sequence[Record], axis_names: Sequence[str] =
     ax.set_xlabel("mode")
     ax.set_ylabel("rank")
     ax.set_yscale("log")
-    ax.set_ylim(bottom=0.5)  # rank-1 bars stay visible
+    top = max([int(v) for r in tt + tk for v in r["ranks"]] or [1])
+    ax.set_ylim(0.5, top * 8)  # rank-1 bars stay visible; room above for the legend
     ax.set_title("Rank profile (bars: Tucker per mode; lines: TT bonds)", fontsize=9)
     ax.grid(True, axis="y", alpha=0.3)
-    _legend_or_empty(ax, any_drawn, "upper right")
+    _legend_or_empty(ax, any_drawn, "best")
 
 
 def _legend_or_empty(ax: Any, drawn: bool, loc: str) -> None:
