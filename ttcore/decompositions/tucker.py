@@ -52,7 +52,7 @@ from numpy.typing import ArrayLike, DTypeLike
 
 from .._validate import check_array, check_eps, check_indices, check_memory
 from ..progress import ProgressCallback, report, scaled
-from .base import Decomposition, balance_powers_of_two
+from .base import Decomposition, balance_powers_of_two, distance_from_inner_products
 
 __all__ = ["Tucker", "paper_ranks", "plan_memory", "tucker"]
 
@@ -166,12 +166,12 @@ def _ttm(t: np.ndarray, mode: int, u: np.ndarray, work: np.dtype,
     for k, (a0, a1, b0, b1) in enumerate(_blocks(a, n, b)):
         x = t3[a0:a1, :, b0:b1]
         ka, kb = a1 - a0, b1 - b0
-        if kb >= 256 or ka == 1:  # a few wide GEMMs: (r x n) @ (n x kb)
-            xb = bufs.get(0, (ka, n, kb))
-            np.copyto(xb, x, casting="unsafe")
-            yb = bufs.get(1, (ka, r, kb))
-            np.matmul(ut, xb, out=yb)
-            o3[a0:a1, :, b0:b1] = yb
+        if kb >= 256 or ka == 1:  # wide GEMMs (r x n) @ (n x kb), written straight into out
+            # (2-D products: numpy's stacked matmul is several times slower than BLAS here)
+            xb = bufs.get(0, (n, kb))
+            for i in range(ka):
+                np.copyto(xb, x[i], casting="unsafe")
+                np.matmul(ut, xb, out=o3[a0 + i, :, b0:b1])
         else:  # one tall GEMM: (ka kb x n) @ (n x r)
             xb = bufs.get(0, (ka, kb, n))
             np.copyto(xb, x.transpose(0, 2, 1), casting="unsafe")
@@ -370,11 +370,19 @@ def tucker(
     else:  # ranks unknown until each Gram is seen: every projection is checked before it runs
         check_memory(_fixed_overhead(shape), f"Tucker of the {shape} tensor")
 
-    result = _tucker(a, fixed, eps, iters, progress, tol, work)
+    reached = [0.0]
+
+    def tracked(fraction: float, message: str) -> object:
+        reached[0] = max(reached[0], fraction)
+        return progress(fraction, message) if progress is not None else None
+
+    result = _tucker(a, fixed, eps, iters, tracked, tol, work)
     if eps is not None and result.error is not None and result.error > eps and work != np.float64:
         log.info("float32 Gram missed eps=%g (error %.6g); redoing in float64", eps,
                  result.error)
-        result = _tucker(a, None, eps, iters, progress, tol, np.dtype(np.float64))
+        report(progress, reached[0], "float32 missed the tolerance: redoing in float64")
+        result = _tucker(a, None, eps, iters, scaled(progress, reached[0], 1.0), tol,
+                         np.dtype(np.float64))
     report(progress, 1.0, "Tucker done")
     return result
 
@@ -702,10 +710,8 @@ class Tucker(Decomposition):
                      self.errors_per_iteration, self.norm)
         out.storage_error = self.storage_error
         if dt.itemsize < self.core.dtype.itemsize:
-            self_sq = _inner(self, self)
-            ref2 = self.norm ** 2 if self.norm else self_sq
-            diff2 = self_sq - 2.0 * _inner(self, out) + _inner(out, out)
-            out.storage_error += math.sqrt(max(0.0, diff2) / ref2) if ref2 else 0.0
+            out.storage_error += distance_from_inner_products(
+                _inner(self, self), _inner(self, out), _inner(out, out), self.norm)
         return out
 
     def to_arrays(self) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
