@@ -19,38 +19,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 import ttcore as _ttcore
-import ttcore.btf as btf_pkg
-from ttcore.btf import BTF, Directions, bonn81
+from ttcore.btf import Directions, bonn81
 from ttcore.progress import report
-
-
-def _default(size: int = 16, progress=None) -> BTF:
-    return _synthetic("wool", size=size, progress=progress)
-
-
-def _materials() -> list[str]:
-    return ["wool", "stone"]
-
-
-def _synthetic(name: str, size: int = 256, progress=None) -> BTF:
-    if name not in _materials():
-        raise ValueError(f"unknown material {name!r}")
-    rng = np.random.default_rng(abs(hash(name)) % 2**31)
-    d = bonn81()
-    x = np.linspace(0, 4 * np.pi, size)
-    h = np.sin(x)[:, None] * np.cos(x)[None, :]
-    alb = rng.random((size, size, 3)) * 0.3 + 0.5 * (h[..., None] > 0)
-    ndl = np.clip(d.vectors[:, 2], 0, 1)
-    shade = np.clip(np.einsum("xy,l->xyl", h, d.vectors[:, 0]) * 0.5 + ndl[None, None], 0, 1)
-    view = 0.6 + 0.4 * d.vectors[:, 2]
-    data = alb[:, :, :, None, None] * view[None, None, None, :, None] * shade[:, :, None, None, :]
-    report(progress, 1.0, "synthetic")
-    return BTF((np.clip(data, 0, 1) * 255).astype(np.uint8), d, d, "srgb8", name,
-               {"generator": "standin", "size": size})
-
-
-def _load(path, crop=None, step=None) -> BTF:
-    raise ValueError(f"{path}: no BTF reader in the stand-in")
 
 
 class FormatError(ValueError):
@@ -177,27 +147,18 @@ def _fload(path) -> CompressedBTF:
 def install() -> list[str]:
     """Put stand-ins where the real ttcore pieces are missing; returns what was stood in."""
     done = []
-    for name, fn in (("default", _default), ("materials", _materials),
-                     ("synthetic", _synthetic), ("load", _load)):
-        if not hasattr(btf_pkg, name):
-            setattr(btf_pkg, name, fn)
-            done.append(f"ttcore.btf.{name}")
-    try:
-        import importlib
+    import importlib
 
-        importlib.import_module("ttcore.codec")
-    except ImportError:
-        mod = types.ModuleType("ttcore.codec")
-        mod.compress, mod.match_tucker, mod.CompressedBTF = _compress, _match_tucker, CompressedBTF
-        sys.modules["ttcore.codec"] = mod
-        _ttcore.codec = mod
-        done.append("ttcore.codec")
-    try:
-        importlib.import_module("ttcore.format")
-    except ImportError:
-        mod = types.ModuleType("ttcore.format")
-        mod.save, mod.load, mod.FormatError = _save, _fload, FormatError
-        sys.modules["ttcore.format"] = mod
-        _ttcore.format = mod
-        done.append("ttcore.format")
+    for name, attrs in (("codec", {"compress": _compress, "match_tucker": _match_tucker,
+                                   "CompressedBTF": CompressedBTF}),
+                        ("format", {"save": _save, "load": _fload, "FormatError": FormatError})):
+        try:
+            importlib.import_module(f"ttcore.{name}")
+        except ImportError:
+            mod = types.ModuleType(f"ttcore.{name}")
+            for key, value in attrs.items():
+                setattr(mod, key, value)
+            sys.modules[f"ttcore.{name}"] = mod
+            setattr(_ttcore, name, mod)
+            done.append(f"ttcore.{name}")
     return done
