@@ -106,9 +106,7 @@ def main(argv: list[str] | None = None) -> int:
 
         def timeout() -> None:
             print(f"ttbtf-gui: gave up after {args.timeout:.0f} s", file=sys.stderr)
-            window.jobs.cancel_all()
-            window._closed = False
-            dialogs.ask_yes_no = lambda *a: True
+            dialogs.ask_yes_no = lambda *a: True  # cancel whatever still runs, then exit 1
             window.close()
 
         QTimer.singleShot(int(args.timeout * 1000), timeout)
