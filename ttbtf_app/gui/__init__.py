@@ -48,6 +48,7 @@ class _ScreenshotRun:
         w = self.window
         w.dataset_changed.disconnect(self._loaded)
         if self.compress:
+            w.compression.restore({})  # the default settings, whatever was remembered
             w.compression.set_method(self.compress)
             self.jobs = w.run_jobs()
             w.jobs.finished.connect(self._job_done)
