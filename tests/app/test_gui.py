@@ -390,3 +390,24 @@ def test_library_meshes_and_layouts(qtbot, window):
     assert w.scene.layout == "compare"
     qtbot.mouseClick(w.reset_camera, Qt.MouseButton.LeftButton)
     assert w.scene.slot_image("original").std() > 2
+
+
+def test_warnings_of_a_job_are_shown_with_it(qtbot, loaded, monkeypatch):
+    import warnings
+
+    from ttbtf_app import session
+
+    w = loaded
+    real = session.run_job
+
+    def warns(btf, spec, progress):
+        warnings.warn("the rank cap binds: error above eps", UserWarning, stacklevel=1)
+        return real(btf, spec, progress)
+
+    monkeypatch.setattr(session, "run_job", warns)
+    run_and_wait(qtbot, w, "tt", 1)
+    job = w.jobs.jobs[0]
+    assert job.warnings == ["UserWarning: the rank cap binds: error above eps"]
+    row = next(r for r in w.jobs_panel.rows if r.job is job)
+    assert "rank cap binds" in row.status.text()
+    assert "rank cap binds" in w.statusBar().currentMessage()

@@ -78,6 +78,7 @@ class Job(QObject):
         self.error_title = "Job failed"  # what the window says when it fails
         self.path: str | None = None  # the file the job reads or writes, if any
         self.context: Any = None  # what the job was started for (the window's dataset)
+        self.warnings: list[str] = []  # warnings the work raised, shown with the job
 
     @property
     def active(self) -> bool:
@@ -115,6 +116,12 @@ class Job(QObject):
 
     def _on_errored(self, exc: BaseException) -> None:
         self.error = exc
+
+    def _on_warned(self, args: tuple[Any, ...]) -> None:
+        message, category = args[0], args[1]
+        self.warnings.append(f"{getattr(category, '__name__', 'Warning')}: {message}")
+        log.warning("job %r: %s", self.title, self.warnings[-1])
+        self.changed.emit()
 
 
 class JobManager(QObject):
@@ -187,6 +194,7 @@ class JobManager(QObject):
         worker.yielded.connect(job._on_yielded)
         worker.returned.connect(job._on_returned)
         worker.errored.connect(job._on_errored)
+        worker.warned.connect(job._on_warned)
         worker.finished.connect(lambda j=job: self._on_worker_finished(j))
         job.state, job.message, job.started_at = RUNNING, "starting", time.perf_counter()
         job.changed.emit()

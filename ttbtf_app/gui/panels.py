@@ -283,9 +283,13 @@ class _JobRow(QFrame):
         if job.state == RUNNING:
             text += f"  ({job.elapsed:.0f} s" + (f", about {eta:.0f} s left)" if eta is not None
                                                    else ")")
+        if job.warnings:
+            text += "\n" + "\n".join(job.warnings[-3:])
         self.status.setText(text)
         self.status.setToolTip(text)
         colour = {FAILED: "#b00020", CANCELLED: "#777777", DONE: "#2e7d32"}.get(job.state, "")
+        if job.warnings and job.state == DONE:
+            colour = "#b26a00"
         self.status.setStyleSheet(f"color: {colour}" if colour else "")
         self.cancel.setEnabled(job.active)
 

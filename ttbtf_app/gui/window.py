@@ -484,7 +484,8 @@ class MainWindow(QMainWindow):
                                     "result dropped)", 8000)
         elif job.state == DONE and job.kind == "compress":
             self._add_results(job.value)
-            self.status.showMessage(f"Finished: {job.title}", 5000)
+            note = f" ({job.warnings[-1]})" if job.warnings else ""
+            self.status.showMessage(f"Finished: {job.title}{note}", 8000)
         elif job.state == DONE and job.kind == "save":
             self.status.showMessage(f"Saved {job.value}", 5000)
             self.settings.add_recent(str(job.value))
