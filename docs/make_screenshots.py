@@ -55,8 +55,6 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--size", type=int, default=32, help="texels per side (default 32)")
     p.add_argument("--only", nargs="*", help="state names to produce (default: all)")
-    p.add_argument("--standin", action="store_true",
-                   help="use the test stand-ins for ttcore pieces not merged yet")
     args = p.parse_args(argv)
     OUT.mkdir(parents=True, exist_ok=True)
     prefix: list[str] = []
@@ -65,10 +63,6 @@ def main(argv: list[str] | None = None) -> int:
             print("no display and no xvfb-run: install xvfb", file=sys.stderr)
             return 1
         prefix = ["xvfb-run", "-a", "-s", "-screen 0 1600x1000x24"]
-    code = "from ttbtf_app.gui import main; import sys; sys.exit(main(sys.argv[1:]))"
-    if args.standin:
-        code = ("import sys; sys.path.insert(0, 'tests/app'); import standin; "
-                "standin.install(); " + code)
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     failed = 0
     for name, (values, compress, what) in STATES.items():
@@ -78,7 +72,7 @@ def main(argv: list[str] | None = None) -> int:
             ini = Path(tmp) / "settings.ini"
             write_settings(ini, values)
             out = OUT / f"{name}.png"
-            cmd = [*prefix, sys.executable, "-c", code, "--screenshot", str(out),
+            cmd = [*prefix, sys.executable, "-m", "ttbtf_app.gui", "--screenshot", str(out),
                    "--size", str(args.size), "--settings", str(ini)]
             if compress:
                 cmd += ["--compress", compress]

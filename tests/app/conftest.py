@@ -11,17 +11,9 @@ from collections.abc import Callable, Iterator
 from typing import Any
 
 import pytest
-import standin
-
-#: ttcore pieces stood in because their branches have not landed here yet (see standin.py)
-STOOD_IN = standin.install()
 
 SIZE = 16
 TIMEOUT = 60_000
-
-
-def pytest_report_header(config: Any) -> str:
-    return f"ttbtf app tests: stand-ins for {', '.join(STOOD_IN) or 'nothing'}"
 
 
 @pytest.fixture
@@ -124,7 +116,6 @@ class Gate:
 def gate(monkeypatch: pytest.MonkeyPatch) -> Iterator[Gate]:
     """Compression and save jobs stop at their first progress report until released."""
     import ttcore.format
-
     from ttbtf_app import session
 
     g = Gate()

@@ -261,11 +261,9 @@ def test_exports_slice_chart_screenshot_and_csv(qtbot, loaded, tmp_path):
 
 def test_screenshot_hook(tmp_path):
     out = tmp_path / "shot.png"
-    here = str(Path(__file__).parent)
-    code = (f"import sys; sys.path.insert(0, {here!r}); import standin; standin.install(); "
-            "from ttbtf_app.gui import main; sys.exit(main(sys.argv[1:]))")
-    proc = subprocess.run([sys.executable, "-c", code, "--screenshot", str(out), "--compress",
-                           "tt", "--size", "8", "--settings", str(tmp_path / "s.ini")],
+    proc = subprocess.run([sys.executable, "-m", "ttbtf_app.gui", "--screenshot", str(out),
+                           "--compress", "tt", "--size", "8", "--settings",
+                           str(tmp_path / "s.ini")],
                           capture_output=True, text=True, timeout=180,
                           cwd=Path(__file__).parents[2])
     assert proc.returncode == 0, proc.stderr[-2000:]
