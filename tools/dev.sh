@@ -46,8 +46,14 @@ python_env() {
         say "creating virtual environment $VENV"
         "$PY" -m venv "$VENV"
     fi
-    "$VENV/bin/python" -m pip install -q --upgrade pip >/dev/null
-    "$VENV/bin/python" -m pip install -q -e ".[test]"
+    local log="$VENV/pip-install.log"
+    say "installing ttbtf and its dependencies into $VENV (log: $log)"
+    if ! { "$VENV/bin/python" -m pip install -q --upgrade pip &&
+           "$VENV/bin/python" -m pip install -q -e ".[test]"; } >"$log" 2>&1; then
+        tail -n 30 "$log" >&2
+        say "pip failed (full log: $log)"
+        exit 1
+    fi
 }
 
 cmd=${1:-run}
@@ -67,8 +73,9 @@ case "$cmd" in
     run)
         python_env
         if [ "${1:-}" = "--headless" ] || { [ -z "${DISPLAY:-}" ] && [ -z "${WAYLAND_DISPLAY:-}" ]; }; then
-            [ "${1:-}" = "--headless" ] || say "no display: running the headless equivalent (ttbtf compare)"
-            exec "$VENV/bin/ttbtf" compare
+            [ "${1:-}" = "--headless" ] || say "no display: running the headless equivalent"
+            say "ttbtf compare --size 32: TT(1)/TT(2) against Tucker on the built-in material"
+            exec "$VENV/bin/ttbtf" compare --size 32
         fi
         exec "$VENV/bin/ttbtf-gui" "$@"
         ;;
