@@ -409,3 +409,37 @@ def test_warnings_of_a_job_are_shown_with_it(qtbot, loaded, monkeypatch):
     row = next(r for r in w.jobs_panel.rows if r.job is job)
     assert "rank cap binds" in row.status.text()
     assert "rank cap binds" in w.statusBar().currentMessage()
+
+
+def test_nan_and_noise_btfs_give_clear_messages_and_write_nothing(qtbot, window, tmp_path):
+    """Stability (issue 10): a NaN-holding BTF fails its job with the reason; noise warns."""
+    from ttcore.btf import BTF, Directions, bonn81, save_imagestack, save_ubo2003
+
+    d = Directions([0, 30, 60], [0, 90, 180])
+    data = np.random.default_rng(0).random((6, 5, 3, 3, 3)).astype(np.float32)
+    data[1, 2, 0, 1, 1] = np.nan
+    stack = save_imagestack(BTF(data, d, d, encoding="linear", name="nan"), tmp_path / "nan",
+                            format="exr")
+    with qtbot.waitSignal(window.dataset_changed, timeout=TIMEOUT):
+        window.open_path(str(stack))
+    window.compression.set_method("tt")
+    jobs = window.run_jobs()
+    qtbot.waitUntil(lambda: not window.jobs.active(), timeout=TIMEOUT)
+    assert [j.state for j in jobs] == ["failed"]
+    row = next(r for r in window.jobs_panel.rows if r.job is jobs[0])
+    assert "NaN or Inf" in row.status.text() and "x=1, y=2" in row.status.text()
+    assert window.results_model.rowCount() == 0
+
+    rng = np.random.default_rng(1)
+    noise = BTF(rng.integers(0, 256, (6, 6, 3, 81, 81), dtype=np.uint8), bonn81(), bonn81(),
+                name="noise")
+    src = save_ubo2003(noise, tmp_path / "noise.zip", format="png")
+    before = set(tmp_path.rglob("*"))
+    with qtbot.waitSignal(window.dataset_changed, timeout=TIMEOUT):
+        window.open_path(str(src))
+    run_and_wait(qtbot, window, "tt", 1)
+    job = window.jobs.jobs[-1]
+    assert any("does not compress" in w for w in job.warnings), job.warnings
+    row = next(r for r in window.jobs_panel.rows if r.job is job)
+    assert "does not compress" in row.status.text()
+    assert set(tmp_path.rglob("*")) == before  # compressing writes no file by itself
