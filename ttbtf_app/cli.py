@@ -12,7 +12,6 @@ import json
 import logging
 import math
 import os
-import platform
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -447,12 +446,9 @@ def cmd_decode(args: argparse.Namespace) -> int:
 
 
 def _row(label: str, c: Any) -> dict[str, Any]:
-    m = c.metrics
-    return {"algorithm": label, "space_mb": m["nbytes"] / 2**20, "nbytes": m["nbytes"],
-            "ranks": list(c.ranks), "t_decompose_s": m["t_decompose_s"],
-            "t_random_ms": m["t_random_ms"], "t_random_single_ms": m.get("t_random_single_ms"),
-            "ops_per_texel": m["ops_per_texel"], "psnr": m["psnr"],
-            "relative_error": m["relative_error"], "order": c.order_names}
+    from ttcore.bench.table1 import row
+
+    return row(label, c)
 
 
 def table_text(rows: Sequence[dict[str, Any]]) -> str:
@@ -470,6 +466,7 @@ def table_text(rows: Sequence[dict[str, Any]]) -> str:
 
 def cmd_compare(args: argparse.Namespace) -> int:
     from ttcore import codec
+    from ttcore.bench.table1 import versus_tucker
 
     ranks = None if args.tucker_ranks is None else _ints(args.tucker_ranks, "--tucker-ranks", 5)
     eps = args.tucker_eps
@@ -484,13 +481,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
         nsvd = codec.compress(btf, "tucker", eps=eps, ranks=ranks, progress=bar)
         tt1, tt2 = codec.match_tucker(btf, nsvd, progress=bar, order=args.order)
     rows = [_row("N-SVD", nsvd), _row("TT (1)", tt1), _row("TT (2)", tt2)]
-    base = rows[0]
-    vs = []
-    for r in rows[1:]:
-        vs.append({"algorithm": r["algorithm"], "size_ratio": r["nbytes"] / base["nbytes"],
-                   "psnr_gain_db": r["psnr"] - base["psnr"],
-                   "t_random_speedup": base["t_random_ms"] / max(r["t_random_ms"], 1e-12),
-                   "ops_ratio": base["ops_per_texel"] / max(1, r["ops_per_texel"])})
+    vs = versus_tucker(rows)
     obj = {"btf": {"name": btf.name, "shape": list(btf.shape), "encoding": btf.encoding},
            "rows": rows, "vs_tucker": vs, "seconds": time.perf_counter() - t0}
 
@@ -529,16 +520,91 @@ def bench_quick(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def _machine() -> dict[str, Any]:
-    import scipy
+    from ttcore.bench.table1 import machine
 
-    return {"python": platform.python_version(), "numpy": np.__version__,
-            "scipy": scipy.__version__, "ttbtf": ttcore.__version__,
-            "cpus": os.cpu_count(), "platform": platform.platform()}
+    return machine()
+
+
+def bench_table1(args: argparse.Namespace) -> dict[str, Any]:
+    """The paper's Table 1 for each material, sweeps, charts; files written to ``--out``."""
+    import ttcore.btf as tb
+    from ttcore.bench import table1 as t1
+    from ttcore.format import jsonable
+
+    names = [args.input] if args.input is not None else (
+        [n.strip() for n in args.materials.split(",") if n.strip()] if args.materials
+        else tb.materials())
+    out = Path(args.out) if args.out else None
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+    eps = None if args.sweep_eps is None else [float(e) for e in args.sweep_eps.split(",")]
+    if eps is not None and not all(0 < e < 1 for e in eps):
+        raise UsageError(f"--sweep-eps values must lie in (0, 1), got {args.sweep_eps!r}")
+    command = "ttbtf " + " ".join(sys.argv[1:] if args.argv is None else args.argv)
+    results, sweeps = [], {}
+    t0 = time.perf_counter()
+    with _progress(args) as bar:
+        for k, name in enumerate(names):
+            sub = scaled(bar, k / len(names), (k + 1) / len(names))
+            one = argparse.Namespace(**vars(args))
+            one.input = name
+            btf = open_input(one, scaled(sub, 0.0, 0.05))
+            ranks = (None if args.tucker_ranks is None
+                     else _ints(args.tucker_ranks, "--tucker-ranks", 5))
+            res, _ = t1.table1(btf, ranks, progress=scaled(sub, 0.05, 0.6 if args.sweep
+                                                            else 1.0),
+                               psnr=args.tucker_psnr, min_ratio=args.min_ratio,
+                               fallback_ratio=args.tucker_ratio)
+            results.append(res)
+            if args.sweep:
+                kw = {} if eps is None else {"tt_eps": eps}
+                sweeps[btf.name] = t1.sweep(btf, progress=scaled(sub, 0.6, 1.0), **kw)
+            log.info("table1 %s done in %.1f s", btf.name, res["seconds"])
+    obj = {"suite": "table1", "command": command, "materials": [r["material"] for r in results],
+           "shape": results[0]["shape"] if results else None, "results": results,
+           "sweeps": sweeps, "machine": _machine(), "seconds": time.perf_counter() - t0}
+    obj["markdown"] = t1.to_markdown(results)
+    if out is not None:
+        files = [t1.write_csv(out / "table1.csv", [r for res in results for r in res["rows"]])]
+        (out / "table1.md").write_text(obj["markdown"] + "\n", encoding="utf-8")
+        files.append(out / "table1.md")
+        for name, pts in sweeps.items():
+            files.append(t1.write_csv(out / f"sweep_{name}.csv", pts))
+        (out / "table1.json").write_text(json.dumps(jsonable(obj), indent=1,
+                                                    allow_nan=False) + "\n", encoding="utf-8")
+        files.append(out / "table1.json")
+        if args.charts and sweeps:
+            from ttbtf_app.charts_bench import write_sweep_charts
+
+            for res in results:
+                files += write_sweep_charts(out / f"sweep_{res['material']}",
+                                            sweeps.get(res["material"], []), res["rows"],
+                                            title=f"{res['material']} "
+                                            f"{_shape(res['shape'])}")
+        obj["files"] = [str(f) for f in files]
+    return obj
+
+
+def _table1_text(obj: dict[str, Any]) -> str:
+    m = obj["machine"]
+    out = [f"bench table1: {', '.join(obj['materials'])} at {_shape(obj['shape'] or [])}; "
+           "MB = 2^20 bytes of 16-bit coefficients; T_R per texel (3 colours), 1000 random "
+           "texels in one batch", "", obj["markdown"], "",
+           f"command: {obj['command']}",
+           f"machine: {m['cpu']}, {m['cpus']} cpus, load {m.get('load_average')}, "
+           f"{m['platform']}; python {m['python']}, numpy {m['numpy']} ({m.get('blas', '?')}), "
+           f"scipy {m['scipy']}, ttbtf {m['ttbtf']}"]
+    if obj.get("files"):
+        out.append("wrote " + ", ".join(obj["files"]))
+    return "\n".join(out)
 
 
 #: ``ttbtf bench SUITE``: name -> (runner returning a JSON-able dict, help text).
 BENCH_SUITES: dict[str, tuple[Callable[[argparse.Namespace], dict[str, Any]], str]] = {
     "quick": (bench_quick, "TT vs Tucker at the same eps on one BTF (seconds)"),
+    "table1": (bench_table1, "the paper's Table 1 (N-SVD, TT(1), TT(2)) for each material "
+               "(or INPUT), with TT/Tucker sweeps and charts in --out (full size by default: "
+               "hours; --size 32 takes minutes)"),
 }
 
 
@@ -547,6 +613,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
     obj = runner(args)
 
     def text() -> str:
+        if obj["suite"] == "table1":
+            return _table1_text(obj)
         out = [f"bench {obj['suite']}: {obj['btf']['name']} {_shape(obj['btf']['shape'])}, "
                f"eps {obj.get('eps')}", table_text(obj["rows"]), ""]
         out += [f"{k}: {v:.3g}" for k, v in obj.get("ratios", {}).items()]
@@ -661,8 +729,26 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("suite", nargs="?", default="quick", choices=sorted(BENCH_SUITES),
                    metavar="SUITE", help="which benchmark (default quick)")
     _add_input(p)
-    p.add_argument("--eps", type=float, metavar="E", help="tolerance for both methods")
-    p.set_defaults(func=cmd_bench)
+    p.add_argument("--eps", type=float, metavar="E", help="quick: tolerance for both methods")
+    g = p.add_argument_group("table1")
+    g.add_argument("--materials", metavar="A,B", help="materials to run (default: all six; "
+                   "INPUT runs just that one)")
+    g.add_argument("--out", metavar="DIR", help="write table1.md/.csv/.json, sweep CSVs and "
+                   "charts (PNG, SVG) here")
+    g.add_argument("--tucker-psnr", type=float, default=30.0, metavar="DB",
+                   help="N-SVD ranks of the paper's shape for about this PSNR (default 30) ...")
+    g.add_argument("--min-ratio", type=float, default=10.0, metavar="K",
+                   help="... when they compress at least K:1 vs 8-bit data (default 10), ...")
+    g.add_argument("--tucker-ratio", type=float, default=25.0, metavar="K",
+                   help="... else the largest paper-shaped ranks within K:1 (default 25)")
+    g.add_argument("--tucker-ranks", metavar="R,R,3,r,r", help="N-SVD ranks instead")
+    g.add_argument("--no-sweep", dest="sweep", action="store_false",
+                   help="only the table, no TT/Tucker sweeps")
+    g.add_argument("--no-charts", dest="charts", action="store_false",
+                   help="no PNG/SVG charts (CSV and JSON still written)")
+    g.add_argument("--sweep-eps", metavar="E,E", help="TT rounding tolerances of the sweep "
+                   "(default 0.015 ... 0.2)")
+    p.set_defaults(func=cmd_bench, argv=None)
     return parser
 
 
@@ -677,6 +763,8 @@ def main(argv: list[str] | None = None) -> int:
     debug = "--debug" in (sys.argv[1:] if argv is None else argv)
     try:
         args = parser.parse_args(argv)
+        if argv is not None:
+            args.argv = list(argv)
         if args.command is None:
             parser.print_help(sys.stderr)
             return 2

@@ -162,6 +162,35 @@ def test_bench_quick():
     assert obj["ratios"]["t_random_tucker_over_tt"] > 0
 
 
+def test_bench_table1_writes_the_table_and_sweeps(work):
+    out = work / "table1"
+    obj = ok_json("bench", "table1", *TINY, "--materials", "corduroy,stone", "--out", str(out),
+                  "--sweep-eps", "0.05,0.1,0.2", "--no-charts")
+    assert obj["suite"] == "table1" and obj["materials"] == ["corduroy", "stone"]
+    for res in obj["results"]:
+        assert [r["algorithm"] for r in res["rows"]] == ["N-SVD", "TT (1)", "TT (2)"]
+        nsvd, tt1, tt2 = res["rows"]
+        assert tt1["psnr"] >= nsvd["psnr"] and tt2["nbytes"] <= nsvd["nbytes"]
+        assert all(r["ns_per_op"] > 0 for r in res["rows"])
+    assert "--materials corduroy,stone" in obj["command"] and obj["machine"]["numpy"]
+    with open(out / "table1.csv", newline="", encoding="utf-8") as fh:
+        assert len(list(csv.DictReader(fh))) == 6
+    with open(out / "sweep_stone.csv", newline="", encoding="utf-8") as fh:
+        pts = list(csv.DictReader(fh))
+    assert {p["method"] for p in pts} == {"tt", "tucker"}
+    assert sum(p["method"] == "tt" for p in pts) == 3
+    assert json.loads((out / "table1.json").read_text())["markdown"] == obj["markdown"]
+    md = (out / "table1.md").read_text()
+    assert md.count("| corduroy | ") == 4 and "| stone | TT (2) |" in md
+    # the text output is the same Markdown plus the machine and command
+    r = ttbtf("bench", "table1", *TINY, "--materials", "stone", "--no-sweep")
+    assert r.returncode == 0 and "| stone | TT (1) |" in r.stdout and "machine:" in r.stdout
+
+
+def test_bench_table1_rejects_a_bad_sweep():
+    failed(ttbtf("bench", "table1", *TINY, "--sweep-eps", "0.1,2"), 2, "--sweep-eps")
+
+
 def test_synth_lists_and_writes(work):
     names = ok_json("synth", "--list")["materials"]
     assert len(names) >= 6
