@@ -1,0 +1,188 @@
+"""Write docs/RESULTS.md and the sweep charts from a ``ttbtf bench table1 --out DIR`` run.
+
+Usage::
+
+    PYTHONPATH=. python -m ttbtf_app bench table1 --size 32 --out docs/results
+    PYTHONPATH=. python docs/make_results.py [--results docs/results] [--out docs/RESULTS.md]
+
+The table, the comparisons with the seed paper's claims and the charts come from
+``DIR/table1.json`` (the command's output); nothing is typed in by hand except the
+explanations around them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+from ttbtf_app.charts_bench import write_sweep_charts  # noqa: E402
+
+#: The seed paper's Table 1 (UBO2003, 256 x 256 x 3 x 81 x 81): T_R speed-up of TT(1) and
+#: TT(2) over N-SVD, TT(1) size / N-SVD size, TT(2) PSNR gain (computed from its rows).
+PAPER = {
+    "Corduroy": (6.8820 / 0.1195, 6.8820 / 0.2519, 15.4 / 47.6, 29.7186 - 27.6246),
+    "Impalla": (2.0003 / 0.0580, 2.0003 / 0.1282, 1.0 / 14.0, 28.9794 - 23.4342),
+    "Proposte": (4.9417 / 0.1097, 4.9417 / 0.2092, 5.1 / 44.6, 30.9604 - 26.3326),
+    "Pulli": (9.2653 / 0.1662, 9.2653 / 1.1698, 15.0 / 86.5, 31.8687 - 27.2433),
+    "Wallpaper": (2.4571 / 0.0542, 2.4571 / 0.1092, 1.1 / 16.7, 32.2044 - 28.0912),
+    "Wool": (2.7699 / 0.1218, 2.7699 / 0.1362, 14.9 / 21.8, 28.3385 - 27.6590),
+}
+
+
+def _range(vals: list[float], spec: str) -> str:
+    return f"{format(min(vals), spec)} to {format(max(vals), spec)}"
+
+
+def claims(results: list[dict[str, Any]]) -> list[str]:
+    """The paper's three claims checked row by row, as Markdown bullet lines."""
+    n = len(results)
+    v1 = [r["vs_tucker"][0] for r in results]
+    v2 = [r["vs_tucker"][1] for r in results]
+    rows = [r["rows"] for r in results]
+    smaller = sum(v["size_ratio"] < 1 for v in v1)
+    better = sum(v["psnr_gain_db"] > 0 for v in v2)
+    faster1 = sum(v["t_random_speedup"] > 1 for v in v1)
+    faster2 = sum(v["t_random_speedup"] > 1 for v in v2)
+    real1 = [v["t_random_speedup"] / v["ops_ratio"] for v in v1]
+    real2 = [v["t_random_speedup"] / v["ops_ratio"] for v in v2]
+    td = [rw[1]["t_decompose_s"] / rw[0]["t_decompose_s"] for rw in rows]
+    p1 = [p[0] for p in PAPER.values()]
+    p2 = [p[1] for p in PAPER.values()]
+    ps = [p[2] for p in PAPER.values()]
+    pg = [p[3] for p in PAPER.values()]
+    return [
+        f"- **TT(1) is smaller at equal PSNR**: {smaller} of {n} materials; TT(1) / N-SVD size "
+        f"{_range([v['size_ratio'] for v in v1], '.3f')} (paper: {_range(ps, '.2f')}).",
+        f"- **TT(2) has a better PSNR at equal size**: {better} of {n}; gain "
+        f"{_range([v['psnr_gain_db'] for v in v2], '+.2f')} dB (paper: "
+        f"{_range(pg, '+.2f')} dB).",
+        f"- **TT's random access is faster**: TT(1) in {faster1} of {n}, "
+        f"{_range([v['t_random_speedup'] for v in v1], '.1f')}x (paper "
+        f"{_range(p1, '.0f')}x); TT(2) in {faster2} of {n}, "
+        f"{_range([v['t_random_speedup'] for v in v2], '.1f')}x (paper "
+        f"{_range(p2, '.0f')}x).",
+        f"- **...consistent with the operation counts?** TT(1) needs "
+        f"{_range([v['ops_ratio'] for v in v1], '.0f')}x fewer operations, TT(2) "
+        f"{_range([v['ops_ratio'] for v in v2], '.1f')}x fewer; the measured speed-up "
+        f"realises {_range(real1, '.3f')} (TT(1)) and {_range(real2, '.3f')} (TT(2)) of "
+        "that factor.",
+        f"- **T_D**: TT(1) (one TT-SVD plus rounding) takes {_range(td, '.1f')}x the N-SVD "
+        "time (the paper: TT 1.2-6x slower than N-SVD too).",
+    ]
+
+
+def render(obj: dict[str, Any], charts: list[str]) -> str:
+    """RESULTS.md from the command's JSON output and the chart file names."""
+    results = obj["results"]
+    shape = obj["shape"]
+    m = obj["machine"]
+    x = shape[0]
+    full = x >= 256
+    ch = [r["choice"] for r in results]
+    rule_psnr = [r["material"] for r, c in zip(results, ch, strict=True) if c["rule"] == "psnr"]
+    speed = [f"{r['material']} {r['vs_tucker'][0]['t_random_speedup']:.1f}x (TT(1)) / "
+             f"{r['vs_tucker'][1]['t_random_speedup']:.1f}x (TT(2))" for r in results]
+    lines = [
+        "# Results: the seed paper's Table 1 on the synthetic materials",
+        "",
+        ("" if full else
+         f"> **Reduced size.** These numbers are for {x} x {x} texels (all 81 x 81 "
+         f"directions), not the paper's 256 x 256: the shape is {' x '.join(map(str, shape))}, "
+         f"{math.prod(shape) / 256 ** 2 / 3 / 81 / 81 * 100:.1f} % of a full UBO2003 "
+         "BTF. The full-size run (`ttbtf bench table1`, no `--size`) is still to be done; "
+         "absolute sizes, times and ranks do not carry over, ratios only roughly.\n"),
+        "Produced by:",
+        "",
+        "```",
+        obj["command"],
+        "PYTHONPATH=. python docs/make_results.py",
+        "```",
+        "",
+        f"Machine: {m['cpu']}, {m['cpus']} cores shared with other jobs (load average "
+        f"{m.get('load_average')} at the end), {m['platform']}; Python {m['python']}, "
+        f"numpy {m['numpy']} ({m.get('blas', '?')}, threads "
+        f"{m.get('blas_threads') or 'default'}), scipy {m['scipy']}, ttbtf {m['ttbtf']}. "
+        f"The run took {obj['seconds'] / 60:.1f} min.",
+        "",
+        "## Method",
+        "",
+        "- **N-SVD**: Tucker, HOSVD initialisation + 3 HOOI iterations, ranks of the "
+        "paper's shape (R, R, 3, r, r) with R / X = r / 81. Rule for R: the paper-shaped "
+        f"ranks for {ch[0].get('psnr_target')} dB when that Tucker compresses at least "
+        f"{ch[0].get('min_ratio')}:1 against the 8-bit data, else the largest paper-shaped "
+        f"ranks within {ch[0].get('fallback_ratio')}:1 (about the paper's rows, which "
+        "compress 15:1 to 92:1). The paper's own rows are all about 23-28 dB at those ratios. "
+        f"Here the 30 dB rule applied to: {', '.join(rule_psnr) or 'none'}; the ratio rule "
+        "to the others (the second table says what ratio 30 dB would have needed).",
+        "- **TT(1)**: the smallest TT whose PSNR is at least the N-SVD's; **TT(2)**: the "
+        "best-PSNR TT no larger than the N-SVD (`ttcore.codec.match_tucker`: one TT-SVD at a "
+        "tolerance tight enough to exceed the N-SVD size, then bisection on the rounding "
+        "tolerance). Mode order x, y, c, v, l (the paper's).",
+        "- **Space**: MB = 2^20 bytes of 16-bit (float16) coefficients, as the paper. "
+        "**PSNR** against the 8-bit input (peak 255), measured exactly over the whole tensor "
+        "after the float16 cast.",
+        "- **T_D**: wall time of the decomposition (for TT(1)/TT(2): the TT-SVD plus the "
+        "rounding, not the search). **T_R**: ms per texel with its 3 colours, 1000 random "
+        "texels decoded in one batch (median of up to 3 repeats) from float32 copies of the "
+        "coefficients. **Operations**: sums plus products per texel, counted as the paper. "
+        "**ns / op** = T_R / operations and **GFLOP/s** = operations / T_R: how close "
+        "decoding runs to the machine's arithmetic rate (a 2-core Xeon peaks at tens of "
+        "GFLOP/s in float32).",
+        "",
+        "## Table 1",
+        "",
+        obj["markdown"],
+        "",
+        "Per-material T_R speed-up of TT over N-SVD: " + "; ".join(speed) + ".",
+        "",
+        "## Against the paper's claims",
+        "",
+        *claims(results),
+        "",
+        "## Sweeps",
+        "",
+        "One TT-SVD at a tight tolerance per material, rounded to each tolerance of the "
+        "sweep (so a point's T_D is that TT-SVD plus its rounding: it grows slightly as the "
+        "tolerance loosens, unlike a fresh TT-SVD per point, which would get faster); Tucker "
+        "ranks of the paper's shape for 200:1 ... 6:1, each a full HOSVD + 3 HOOI. Rings "
+        "mark the three Table-1 rows. Raw numbers: `results/sweep_<material>.csv`; the whole "
+        "run: `results/table1.json`, `results/table1.csv`.",
+        "",
+    ]
+    for name, path in charts:
+        lines += [f"### {name}", "", f"![{name}: PSNR against size, T_R and T_D]({path}) "
+                  f"([SVG]({Path(path).with_suffix('.svg').as_posix()}))", ""]
+    return "\n".join(lines)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    here = Path(__file__).parent
+    ap.add_argument("--results", type=Path, default=here / "results")
+    ap.add_argument("--out", type=Path, default=here / "RESULTS.md")
+    ap.add_argument("--notes", type=Path, default=here / "results" / "notes.md",
+                    help="hand-written discussion appended at the end (optional)")
+    args = ap.parse_args()
+    obj = json.loads((args.results / "table1.json").read_text(encoding="utf-8"))
+    charts = []
+    for res in obj["results"]:
+        name = res["material"]
+        stem = args.results / f"sweep_{name}"
+        write_sweep_charts(stem, obj["sweeps"].get(name, []), res["rows"],
+                           title=f"{name} {' x '.join(map(str, res['shape']))}")
+        charts.append((name, stem.with_suffix(".png").relative_to(args.out.parent).as_posix()))
+    text = render(obj, charts)
+    if args.notes.is_file():
+        text += "\n" + args.notes.read_text(encoding="utf-8")
+    args.out.write_text(text.rstrip("\n") + "\n", encoding="utf-8")
+
+
+if __name__ == "__main__":
+    main()
