@@ -560,6 +560,10 @@ def bench_table1(args: argparse.Namespace) -> dict[str, Any]:
                 kw = {} if eps is None else {"tt_eps": eps}
                 sweeps[btf.name] = t1.sweep(btf, progress=scaled(sub, 0.6, 1.0), **kw)
             log.info("table1 %s done in %.1f s", btf.name, res["seconds"])
+            if out is not None:         # a long run keeps what it has measured so far
+                (out / "table1.partial.json").write_text(json.dumps(jsonable(
+                    {"command": command, "results": results, "sweeps": sweeps}),
+                    allow_nan=False) + "\n", encoding="utf-8")
     obj = {"suite": "table1", "command": command, "materials": [r["material"] for r in results],
            "shape": results[0]["shape"] if results else None, "results": results,
            "sweeps": sweeps, "machine": _machine(), "seconds": time.perf_counter() - t0}
@@ -573,6 +577,7 @@ def bench_table1(args: argparse.Namespace) -> dict[str, Any]:
         (out / "table1.json").write_text(json.dumps(jsonable(obj), indent=1,
                                                     allow_nan=False) + "\n", encoding="utf-8")
         files.append(out / "table1.json")
+        (out / "table1.partial.json").unlink(missing_ok=True)
         if args.charts and sweeps:
             from ttbtf_app.charts_bench import write_sweep_charts
 

@@ -180,6 +180,7 @@ def test_bench_table1_writes_the_table_and_sweeps(work):
     assert {p["method"] for p in pts} == {"tt", "tucker"}
     assert sum(p["method"] == "tt" for p in pts) == 3
     assert json.loads((out / "table1.json").read_text())["markdown"] == obj["markdown"]
+    assert not (out / "table1.partial.json").exists()      # only while a run is going
     md = (out / "table1.md").read_text()
     assert md.count("| corduroy | ") == 4 and "| stone | TT (2) |" in md
     # the text output is the same Markdown plus the machine and command
