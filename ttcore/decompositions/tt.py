@@ -48,8 +48,14 @@ import numpy as np
 import scipy.linalg
 from numpy.typing import ArrayLike, DTypeLike
 
-from .._validate import (ToleranceWarning, check_array, check_eps, check_indices, check_memory,
-                         check_order)
+from .._validate import (
+    ToleranceWarning,
+    check_array,
+    check_eps,
+    check_indices,
+    check_memory,
+    check_order,
+)
 from ..progress import ProgressCallback, report
 from .base import Decomposition, balance_powers_of_two, relative_difference
 
@@ -371,6 +377,10 @@ def _truncate_fast(mat: _Matrix, norm2: float | None, rel: float, max_rank: int 
         u = np.ascontiguousarray(u, dtype=dtype)
         if r >= s:  # a complete orthonormal basis discards nothing (no float32 noise floor)
             kept = norm2
+        elif gdtype == np.float32:
+            # ||M||^2 - ||C||^2 cancels, and float32 leaves an uncertainty of up to a few
+            # per cent of a small budget: measure ||M - U C||^2 itself (one more pass)
+            kept = norm2 - _residual_energy(mat, u, c, gdtype, wide)
         discarded = max(0.0, norm2 - kept)
         if discarded <= allowance or capped or r >= s:
             break
@@ -390,6 +400,19 @@ def _truncate_fast(mat: _Matrix, norm2: float | None, rel: float, max_rank: int 
     method = ("gram32" if gdtype == np.float32 else "gram64") + ("r" if partial else "")
     return _Truncation(u, c, norm2, kept, capped and discarded > allowance, method,
                        same_values=gdtype == dtype and r < s)
+
+
+def _residual_energy(mat: _Matrix, u: np.ndarray, c: np.ndarray, gdtype: np.dtype,
+                     wide: bool) -> float:
+    """``||M - U C||_F^2`` block by block, accumulated in float64 (no cancellation)."""
+    total = 0.0
+    if wide:
+        for a, b, blk in mat.col_blocks(gdtype):
+            total += _sq_norm(blk - u @ c[:, a:b])
+    else:
+        for a, b, blk in mat.row_blocks(gdtype):
+            total += _sq_norm(blk - u[a:b] @ c)
+    return total
 
 
 def _orth_against(y: np.ndarray, q: np.ndarray | None) -> np.ndarray:
@@ -469,9 +492,12 @@ def _truncate_rand(mat: _Matrix, norm2: float | None, rel: float, max_rank: int 
         r, capped = max_rank, True
     u = _orthonormalize(q @ ub[:, :r]) if gdtype == np.float32 else q @ ub[:, :r]
     c = (sb[:r, None] * vbt[:r]).astype(dtype)
+    u = np.ascontiguousarray(u, dtype=dtype)
     discarded = float(outside + np.sum(sb2[r:]))
+    if gdtype == np.float32:  # norm2 - captured cancels: measure the residual itself
+        discarded = _residual_energy(mat, u, c, gdtype, wide=True)
     report(progress, 1.0, f"{label}: rank {r}")
-    return _Truncation(np.ascontiguousarray(u, dtype=dtype), c, norm2,
+    return _Truncation(u, c, norm2,
                        max(0.0, norm2 - discarded), capped and discarded > allowance,
                        "rand32" if gdtype == np.float32 else "rand64", same_values=False)
 
@@ -643,6 +669,10 @@ def tt_svd(
     assert norm2 is not None
     report(progress, 1.0, "TT-SVD: done")
     error = math.sqrt(spent / norm2) if norm2 > 0 else 0.0
+    if not capped_any and error > eps:
+        warnings.warn(f"float rounding left the relative error at {error:.6g}, above "
+                      f"eps={eps:g}; compress with dtype=float64 for a strict bound",
+                      ToleranceWarning, stacklevel=2)
     if capped_any and error > eps:
         warnings.warn(f"max_rank={max_rank} binds: the achieved relative error {error:.4g} "
                       f"exceeds eps={eps:g}; raise max_rank to meet the tolerance",
