@@ -9,12 +9,14 @@ keys of ``ttcore.codec.CompressedBTF.metrics`` (``psnr``, ``nbytes``, ``t_random
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
 from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
 
-__all__ = ["METHOD_STYLE", "SPEED_AXES", "rank_profile", "speed_accuracy"]
+__all__ = ["METHOD_STYLE", "SPEED_AXES", "rank_profile", "speed_accuracy", "sweep_figure",
+           "write_sweep_charts"]
 
 #: Colour and marker per method, used consistently by every chart.
 METHOD_STYLE: dict[str, dict[str, Any]] = {
@@ -139,6 +141,44 @@ def rank_profile(ax: Any, results: Sequence[Record], axis_names: Sequence[str] =
     ax.set_title("Rank profile (bars: Tucker per mode; lines: TT bonds)", fontsize=9)
     ax.grid(True, axis="y", alpha=0.3)
     _legend_or_empty(ax, any_drawn, "best")
+
+
+def sweep_figure(sweep: Sequence[Record], table: Sequence[Record] = (), title: str = "") -> Any:
+    """A Figure of three :func:`speed_accuracy` panels: PSNR against size, T_R and T_D.
+
+    Used by ``ttbtf bench table1`` for every material.
+
+    Parameters
+    ----------
+    sweep
+        Sweep points (``ttcore.bench.table1.sweep`` rows: TT and Tucker).
+    table
+        The Table-1 rows (N-SVD, TT(1), TT(2)): drawn with their method and ringed.
+    title
+        Figure title.
+    """
+    from matplotlib.figure import Figure
+
+    records = [dict(r, id=("sweep", i)) for i, r in enumerate(sweep)]
+    marked = [dict(r, id=("table", i)) for i, r in enumerate(table)]
+    fig = Figure(figsize=(13, 4), layout="constrained")
+    for ax, x in zip(fig.subplots(1, 3), ("nbytes", "t_random_ms", "t_decompose_s"),
+                     strict=True):
+        speed_accuracy(ax, records + marked, x=x, highlight=[r["id"] for r in marked])
+    if title:
+        fig.suptitle(f"{title} (rings: the Table-1 rows N-SVD, TT(1), TT(2))", fontsize=10)
+    return fig
+
+
+def write_sweep_charts(stem: str | Path, sweep: Sequence[Record],
+                       table: Sequence[Record] = (), title: str = "") -> list[Path]:
+    """Write :func:`sweep_figure` as ``stem.png`` and ``stem.svg``; returns the two paths."""
+    stem = Path(stem)
+    fig = sweep_figure(sweep, table, title)
+    paths = [stem.with_suffix(".png"), stem.with_suffix(".svg")]
+    fig.savefig(paths[0], dpi=110)
+    fig.savefig(paths[1])
+    return paths
 
 
 def _legend_or_empty(ax: Any, drawn: bool, loc: str) -> None:

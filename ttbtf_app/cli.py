@@ -580,7 +580,7 @@ def bench_table1(args: argparse.Namespace) -> dict[str, Any]:
         files.append(out / "table1.json")
         (out / "table1.partial.json").unlink(missing_ok=True)
         if args.charts and sweeps:
-            from ttbtf_app.charts_bench import write_sweep_charts
+            from ttbtf_app.charts import write_sweep_charts
 
             for res in results:
                 files += write_sweep_charts(out / f"sweep_{res['material']}",

@@ -56,3 +56,40 @@ def test_rank_profile_shows_tt_bonds_and_tucker_modes():
     assert sorted(bars) == sorted([8, 8, 3, 10, 10])
     assert [t.get_text() for t in ax.get_xticklabels()] == list("xycvl")
     plt.close(fig)
+
+
+# ---- sweep figure (ttbtf bench table1)
+
+
+def _points() -> tuple[list[dict], list[dict]]:
+    sweep = [{"method": m, "psnr": 20.0 + k + (3 if m == "tt" else 0), "nbytes": 1000 * (k + 1),
+              "t_random_ms": 0.01 * (k + 1) * (5 if m == "tucker" else 1),
+              "t_decompose_s": 0.5 * (k + 1), "ranks": [k + 1] * 4}
+             for m in ("tt", "tucker") for k in range(4)]
+    table = [dict(sweep[5], algorithm="N-SVD"), dict(sweep[1], algorithm="TT (1)"),
+             dict(sweep[2], algorithm="TT (2)")]
+    return sweep, table
+
+
+def test_sweep_figure_has_one_panel_per_axis_with_both_methods():
+    sweep, table = _points()
+    fig = charts.sweep_figure(sweep, table, title="toy")
+    axes = fig.get_axes()
+    assert [a.get_xlabel() for a in axes] == [charts.SPEED_AXES[k][0] for k in
+                                              ("nbytes", "t_random_ms", "t_decompose_s")]
+    for ax in axes:
+        names = {t.get_text() for t in ax.get_legend().get_texts()}
+        assert {"TT", "N-SVD (Tucker)"} <= names
+        # one curve per method plus the rings of the three table rows (two methods)
+        series = [ln for ln in ax.get_lines() if ln.get_linestyle() == "-"]
+        assert len(series) == 2
+        rings = [ln for ln in ax.get_lines() if ln.get_linestyle() == "None"]
+        assert sum(len(ln.get_xdata()) for ln in rings) == 3
+
+
+def test_write_sweep_charts_writes_png_and_svg(tmp_path):
+    sweep, table = _points()
+    paths = charts.write_sweep_charts(tmp_path / "s", sweep, table, title="toy")
+    assert [p.suffix for p in paths] == [".png", ".svg"]
+    assert paths[0].read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert b"<svg" in paths[1].read_bytes()[:2000]

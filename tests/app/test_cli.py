@@ -165,7 +165,7 @@ def test_bench_quick():
 def test_bench_table1_writes_the_table_and_sweeps(work):
     out = work / "table1"
     obj = ok_json("bench", "table1", *TINY, "--materials", "corduroy,stone", "--out", str(out),
-                  "--sweep-eps", "0.05,0.1,0.2", "--no-charts")
+                  "--sweep-eps", "0.05,0.1,0.2")
     assert obj["suite"] == "table1" and obj["materials"] == ["corduroy", "stone"]
     for res in obj["results"]:
         assert [r["algorithm"] for r in res["rows"]] == ["N-SVD", "TT (1)", "TT (2)"]
@@ -181,6 +181,9 @@ def test_bench_table1_writes_the_table_and_sweeps(work):
     assert sum(p["method"] == "tt" for p in pts) == 3
     assert json.loads((out / "table1.json").read_text())["markdown"] == obj["markdown"]
     assert not (out / "table1.partial.json").exists()      # only while a run is going
+    for name in ("corduroy", "stone"):                      # the charts, as PNG and SVG
+        assert (out / f"sweep_{name}.png").stat().st_size > 0
+        assert b"<svg" in (out / f"sweep_{name}.svg").read_bytes()[:2000]
     md = (out / "table1.md").read_text()
     assert md.count("| corduroy | ") == 4 and "| stone | TT (2) |" in md
     # the text output is the same Markdown plus the machine and command
