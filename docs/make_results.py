@@ -22,7 +22,7 @@ import matplotlib
 
 matplotlib.use("Agg")
 
-from ttbtf_app.charts_bench import write_sweep_charts  # noqa: E402
+from ttbtf_app.charts import write_sweep_charts  # noqa: E402
 
 #: The seed paper's Table 1 (UBO2003, 256 x 256 x 3 x 81 x 81): T_R speed-up of TT(1) and
 #: TT(2) over N-SVD, TT(1) size / N-SVD size, TT(2) PSNR gain (computed from its rows).

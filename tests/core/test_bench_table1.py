@@ -25,7 +25,7 @@ def result(btf):
 
 
 def test_row_reports_the_papers_columns_and_the_cost_per_operation(btf):
-    c = codec.compress(btf, "tt", eps=0.1)
+    c = codec.compress(btf, "tt", ranks=3)
     r = t1.row("TT", c)
     m = c.metrics
     assert r["material"] == btf.name and r["method"] == "tt" and r["ranks"] == list(c.ranks)
