@@ -93,9 +93,9 @@ def render(obj: dict[str, Any], charts: list[str]) -> str:
         "# Results: the seed paper's Table 1 on the synthetic materials",
         "",
         ("" if full else
-         f"> **Reduced size.** These numbers are for {x} x {x} texels (all 81 x 81 "
-         f"directions), not the paper's 256 x 256: the shape is {' x '.join(map(str, shape))}, "
-         f"{math.prod(shape) / 256 ** 2 / 3 / 81 / 81 * 100:.1f} % of a full UBO2003 "
+         f"> **Reduced size.** These numbers are for {shape[0]} x {shape[1]} texels and "
+         f"{shape[3]} x {shape[4]} directions, not the paper's 256 x 256 x 81 x 81: "
+         f"{math.prod(shape) / (256 ** 2 * 3 * 81 * 81) * 100:.2g} % of a full UBO2003 "
          "BTF. The full-size run (`ttbtf bench table1`, no `--size`) is still to be done; "
          "absolute sizes, times and ranks do not carry over, ratios only roughly.\n"),
         "Produced by:",
@@ -179,6 +179,14 @@ def main() -> None:
                            title=f"{name} {' x '.join(map(str, res['shape']))}")
         charts.append((name, stem.with_suffix(".png").relative_to(args.out.parent).as_posix()))
     text = render(obj, charts)
+    peers = args.results / "peers.md"
+    if peers.is_file():
+        text += ("\n## Peers\n\n`PYTHONPATH=. python benchmarks/bench_table1_peers.py` on the "
+                 "same tensors: tensorly's `tensor_train` at ttcore's TT ranks, teneva's `svd` "
+                 "at the same tolerance (its own ranks), tensorly's `tucker` (HOSVD init, 3 "
+                 "iterations) at the N-SVD ranks. Time ratios are peer / ttcore (above 1: "
+                 "ttcore faster), error differences peer - ttcore (relative Frobenius error, "
+                 "before float16 storage).\n\n" + peers.read_text(encoding="utf-8") + "\n")
     if args.notes.is_file():
         text += "\n" + args.notes.read_text(encoding="utf-8")
     args.out.write_text(text.rstrip("\n") + "\n", encoding="utf-8")
