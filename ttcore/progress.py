@@ -10,9 +10,10 @@ result object, no partial file).
 from __future__ import annotations
 
 import logging
+import time
 from collections.abc import Callable
 
-__all__ = ["Cancelled", "ProgressCallback", "report", "scaled"]
+__all__ = ["Cancelled", "ProgressCallback", "eta_text", "report", "scaled", "with_eta"]
 
 log = logging.getLogger(__name__)
 
@@ -74,3 +75,39 @@ def scaled(
         return progress(start + span * min(1.0, max(0.0, fraction)), message)
 
     return sub
+
+
+def eta_text(fraction: float, elapsed: float) -> str:
+    """A short estimate of the time left, ``"ETA 1m05s"``, from the fraction done so far.
+
+    Linear extrapolation of ``elapsed`` seconds over ``fraction``; ``"ETA ?"``
+    until there is something to extrapolate from (less than 1% or 1 s done).
+    """
+    if fraction < 0.01 or elapsed < 1.0:
+        return "ETA ?"
+    if fraction >= 1.0:
+        return "ETA 0s"
+    left = int(round(elapsed * (1.0 - fraction) / fraction))
+    if left >= 3600:
+        return f"ETA {left // 3600}h{left % 3600 // 60:02d}m"
+    if left >= 60:
+        return f"ETA {left // 60}m{left % 60:02d}s"
+    return f"ETA {left}s"
+
+
+def with_eta(progress: ProgressCallback | None) -> ProgressCallback | None:
+    """Wrap ``progress`` so every message ends with an ETA (time since this call).
+
+    Callers only report fractions; the clock starts when the wrapper is made.
+    Wrapping twice adds the ETA once (an already wrapped callback is returned).
+    """
+    if progress is None or getattr(progress, "_ttbtf_eta", False):
+        return progress
+    start = time.perf_counter()
+
+    def timed(fraction: float, message: str) -> object:
+        text = eta_text(fraction, time.perf_counter() - start)
+        return progress(fraction, f"{message} ({text})")
+
+    timed._ttbtf_eta = True  # type: ignore[attr-defined]
+    return timed

@@ -51,12 +51,13 @@ shapes = st.lists(st.integers(1, 6), min_size=2, max_size=6).filter(
 
 @SETTINGS
 @given(shape=shapes, eps=st.floats(0.0, 0.9), seed=st.integers(0, 2**31 - 1),
-       budget=st.sampled_from(["adaptive", "uniform"]), data=st.data())
-def test_error_bound_and_exact_error(shape, eps, seed, budget, data):
+       budget=st.sampled_from(["adaptive", "uniform"]),
+       sweep=st.sampled_from(["auto", "left", "right"]), data=st.data())
+def test_error_bound_and_exact_error(shape, eps, seed, budget, sweep, data):
     rng = np.random.default_rng(seed)
     a = rng.standard_normal(shape).astype(np.float32)
     order = data.draw(st.permutations(range(len(shape))))
-    tt = tt_svd(a, eps, order=order, budget=budget)
+    tt = tt_svd(a, eps, order=order, budget=budget, sweep=sweep)
     true = rel_err(a, tt.full())
     assert tt.order == tuple(order)
     assert tt.shape == tuple(shape)
@@ -563,3 +564,106 @@ def test_full_size_pipeline_in_miniature(rng, monkeypatch):
     assert true <= 0.03 + 1e-6
     assert tt.error == pytest.approx(true, rel=2e-3)
     assert tt.n_params <= 1.3 * ref.n_params
+
+
+# ---- right-to-left sweep (the full-size BTF path) -------------------------------------
+
+def btf_like(rng: np.random.Generator, shape=(10, 9, 3, 12, 11)) -> np.ndarray:
+    return (smooth_tensor(rng, shape) * 30 + 120).clip(0, 255).astype(np.uint8)
+
+
+def test_auto_sweep_goes_right_for_a_btf_and_left_on_ties():
+    assert ttmod._choose_sweep((256, 256, 3, 81, 81)) == "right"
+    assert ttmod._choose_sweep((128, 128, 3, 81, 81)) == "right"
+    assert ttmod._choose_sweep((81, 81, 3, 256, 256)) == "left"
+    assert ttmod._choose_sweep((4, 5, 5, 4)) == "left"
+    assert ttmod._choose_sweep((30, 40, 50)) == "left"
+
+
+@pytest.mark.parametrize("eps", [0.2, 0.03, 3e-3, 1e-7])
+def test_right_sweep_keeps_the_bound_and_matches_the_left_one(rng, eps):
+    a = btf_like(rng)
+    left = tt_svd(a, eps, sweep="left")
+    right = tt_svd(a, eps, sweep="right")
+    true = rel_err(a, right.full())
+    assert true <= eps * (1 + 1e-4) + 5e-7
+    assert right.error == pytest.approx(true, rel=2e-3, abs=1e-6)
+    assert right.n_params <= 1.3 * left.n_params
+    assert len(right.methods) == a.ndim - 1
+    # right-orthonormal cores 1..N-1: each (R_k, I_k R_k+1) unfolding has orthonormal rows
+    for core in right.cores[1:]:
+        g = core.reshape(core.shape[0], -1).astype(np.float64)
+        np.testing.assert_allclose(g @ g.T, np.eye(core.shape[0]), atol=1e-4)
+
+
+@pytest.mark.parametrize("eps", [0.02, 0.2])
+@pytest.mark.parametrize("path,knobs", [
+    ("gram32r", {"_PARTIAL_EIGH_MIN": 16, "_PARTIAL_K_MIN": 2}),
+    ("rand", {"_GRAM_MAX": 8}),
+])
+def test_right_sweep_fast_paths_agree_with_dense_reference(rng, monkeypatch, eps, path, knobs):
+    a = smooth_tensor(rng, (6, 7, 9, 10)).astype(np.float32)
+    ref = tt_svd(a.astype(np.float64), eps, sweep="right", dtype=np.float64)
+    for knob, value in knobs.items():
+        monkeypatch.setattr(ttmod, knob, value)
+    fast = tt_svd(a, eps, sweep="right")
+    assert any(m.startswith(path) for m in fast.methods)
+    true = rel_err(a, fast.full())
+    assert true <= eps + 1e-6
+    assert fast.error == pytest.approx(true, rel=2e-3)
+    assert fast.n_params <= 1.3 * ref.n_params
+
+
+def test_right_sweep_falls_back_to_an_exact_svd_when_lapack_fails(rng, monkeypatch):
+    a = btf_like(rng)
+
+    def broken(*args, **kwargs):
+        raise np.linalg.LinAlgError("eigh did not converge (simulated)")
+
+    monkeypatch.setattr(ttmod, "_eigh_desc", broken)
+    tt = tt_svd(a, 0.05, sweep="right")
+    assert all(m.endswith("-fallback") for m in tt.methods)
+    true = rel_err(a, tt.full())
+    assert true <= 0.05 + 1e-6
+    assert tt.error == pytest.approx(true, rel=2e-3)
+
+
+def test_right_sweep_rank_cap_reports_exact_error(rng):
+    a = rng.standard_normal((6, 7, 8, 9)).astype(np.float32)
+    with pytest.warns(ttcore.ToleranceWarning):
+        tt = tt_svd(a, 0.01, max_rank=4, sweep="right")
+    assert tt.rank_capped and max(tt.ranks) <= 4
+    assert tt.error == pytest.approx(rel_err(a, tt.full()), rel=1e-3)
+
+
+def test_right_sweep_never_stores_the_first_projection(rng, monkeypatch):
+    """uint8 in, blocked reading, a mode order: no float32 copy, no stored A V either."""
+    monkeypatch.setattr(ttmod, "_BLOCK_ELEMS", 1 << 12)
+    a = btf_like(rng, (40, 30, 3, 10, 12))
+    f32 = a.size * 4
+    tracemalloc.start()
+    tt = tt_svd(a, 0.05, order=(1, 0, 2, 3, 4), sweep="right")
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    first_projection = a.size // 12 * tt.ranks[-1] * 4
+    assert peak < 0.8 * first_projection  # A V (36000 x R4) was never held
+    assert peak < 0.25 * f32
+    assert rel_err(a, tt.full()) <= 0.05 + 1e-6
+
+
+def test_right_sweep_cancels_inside_a_step(rng):
+    a = btf_like(rng, (12, 10, 3, 20, 20))
+    seen = []
+
+    def stop_in_step_two(fraction, message):
+        seen.append(message)
+        return "step 2/4" not in message
+
+    with pytest.raises(Cancelled):
+        tt_svd(a, 0.05, sweep="right", progress=stop_in_step_two)
+    assert "Gram" in seen[-1] and "ETA" in seen[-1]
+
+
+def test_bad_sweep_is_refused():
+    with pytest.raises(ValueError, match="sweep"):
+        tt_svd(np.ones((2, 3, 4)), 0.1, sweep="up")

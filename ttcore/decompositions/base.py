@@ -20,6 +20,7 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
+import scipy.linalg.blas as blas
 from numpy.typing import ArrayLike, DTypeLike
 
 from .._validate import check_memory
@@ -221,3 +222,27 @@ class Decomposition(abc.ABC):
     def compression_ratio(self, dtype: DTypeLike = np.float16, raw_itemsize: int = 1) -> float:
         """Raw size (``raw_itemsize`` bytes a value, 1 for uint8) over the stored size."""
         return self.size * raw_itemsize / max(1, self.nbytes(dtype))
+
+
+def syrk_add(g: np.ndarray, m: np.ndarray) -> None:
+    """``g += m @ m.T`` (upper triangle only) with BLAS syrk, without copying ``m``.
+
+    For a C-contiguous tall block ``b`` pass ``m = b.T`` (F-contiguous) to add
+    ``b.T @ b``: measured several times faster than numpy's ``b.T @ b`` for
+    tall, narrow float32 blocks. Complete the lower triangle with
+    :func:`symmetrize_upper` once the sum is done.
+    """
+    f = blas.dsyrk if m.dtype == np.float64 else blas.ssyrk
+    if m.flags.c_contiguous:
+        g += f(1.0, m.T, trans=1)
+    elif m.flags.f_contiguous:
+        g += f(1.0, m, trans=0)
+    else:
+        g += f(1.0, np.ascontiguousarray(m).T, trans=1)
+
+
+def symmetrize_upper(g: np.ndarray) -> np.ndarray:
+    """Copy the upper triangle of a square matrix into its lower one, in place."""
+    low = np.tril_indices(g.shape[0], -1)
+    g[low] = g.T[low]
+    return g

@@ -50,8 +50,9 @@ from numpy.typing import ArrayLike, DTypeLike
 
 from .._validate import (ToleranceWarning, check_array, check_eps, check_indices, check_memory,
                          check_order)
-from ..progress import ProgressCallback, report
-from .base import Decomposition, balance_powers_of_two, relative_difference
+from ..progress import ProgressCallback, report, with_eta
+from .base import (Decomposition, balance_powers_of_two, relative_difference, symmetrize_upper,
+                   syrk_add)
 
 __all__ = ["TensorTrain", "tt_svd"]
 
@@ -317,10 +318,11 @@ def _truncate_fast(mat: _Matrix, norm2: float | None, rel: float, max_rank: int 
     total = n if wide else m
     measured = 0.0
     for _, b, blk in blocks:
-        gram += (blk @ blk.T) if wide else (blk.T @ blk)
+        syrk_add(gram, blk if wide else blk.T)
         if norm2 is None:
             measured += _sq_norm(blk)
         report(progress, 0.6 * b / total, f"{label}: Gram matrix")
+    symmetrize_upper(gram)
     if norm2 is None:
         norm2 = measured
     allowance = rel * norm2
@@ -502,6 +504,349 @@ def _truncate_svd(mat: _Matrix, rel: float, max_rank: int | None,
 
 
 # --------------------------------------------------------------------------
+# right-to-left sweep (cheap on tensors whose trailing modes are small, e.g. a BTF's v, l)
+# --------------------------------------------------------------------------
+
+
+class _Rows:
+    """An ``(m, n)`` matrix whose rows are the leading axes of a tensor.
+
+    ``M[(i_0 .. i_{p-1}), (i_p .. i_{N-1})]`` for a tensor of any dtype and
+    strides, read in row blocks converted to a compute dtype. With ``right``
+    (``I_{N-1} x r``) the last axis is contracted with it on the fly, so the
+    columns are ``(i_p .. i_{N-2}, r)``: the projection of the previous
+    right-to-left step is never stored.
+    """
+
+    def __init__(self, tensor: np.ndarray, n_lead: int, right: np.ndarray | None = None) -> None:
+        self.tensor, self.n_lead, self.right = tensor, n_lead, right
+        self.m = int(np.prod(tensor.shape[:n_lead], dtype=np.int64))
+        self.row_size = int(np.prod(tensor.shape[n_lead:], dtype=np.int64))
+        last = int(tensor.shape[-1])
+        self.n = self.row_size if right is None else self.row_size // last * right.shape[1]
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.m, self.n
+
+    def row_blocks(self, dtype: np.dtype, max_elems: int | None = None
+                   ) -> Iterator[tuple[int, int, np.ndarray]]:
+        """Yield ``(r0, r1, M[r0:r1])`` as C-contiguous ``dtype`` blocks (consume before advancing)."""
+        max_elems = _BLOCK_ELEMS if max_elems is None else max_elems
+        t, lead = self.tensor, self.tensor.shape[:self.n_lead]
+        inner, j = 1, len(lead)
+        while j > 0 and inner * lead[j - 1] * self.row_size <= max_elems:
+            j -= 1
+            inner *= lead[j]
+        if j == 0:
+            yield 0, self.m, self._finish(np.ascontiguousarray(t, dtype=dtype))
+            return
+        j -= 1  # leading axis whose index range is split; the leading axes after it are whole
+        step = max(1, max_elems // (inner * self.row_size))
+        outer_dims = lead[:j]
+        buf: np.ndarray | None = None
+        for outer in np.ndindex(*outer_dims):
+            base = (int(np.ravel_multi_index(outer, outer_dims)) if outer_dims else 0) * lead[j]
+            for a in range(0, lead[j], step):
+                b = min(lead[j], a + step)
+                blk = t[outer + (slice(a, b),)]
+                if buf is None or buf.shape != blk.shape:
+                    buf = np.empty(blk.shape, dtype=dtype)
+                buf[...] = blk  # gather + cast in one pass into a reused buffer
+                yield (base + a) * inner, (base + b) * inner, self._finish(buf)
+
+    def _finish(self, blk: np.ndarray) -> np.ndarray:
+        rows = blk.size // self.row_size
+        if self.right is None:
+            return blk.reshape(rows, self.row_size)
+        last = self.tensor.shape[-1]
+        return (blk.reshape(-1, last) @ self.right.astype(blk.dtype, copy=False)).reshape(
+            rows, self.n)
+
+    # operator interface of _Matrix used by the randomized range finder (on the transpose)
+    def matmul(self, x: np.ndarray, tick: Callable[[], None] | None = None) -> np.ndarray:
+        out = np.empty((self.m, x.shape[1]), dtype=x.dtype)
+        for a, b, blk in self.row_blocks(x.dtype):
+            out[a:b] = blk @ x
+            if tick is not None:
+                tick()
+        return out
+
+    def rmatmul(self, y: np.ndarray, tick: Callable[[], None] | None = None) -> np.ndarray:
+        out = np.zeros((self.n, y.shape[1]), dtype=y.dtype)
+        for a, b, blk in self.row_blocks(y.dtype):
+            out += blk.T @ y[a:b]
+            if tick is not None:
+                tick()
+        return out
+
+    def dense(self, dtype: np.dtype) -> np.ndarray:
+        out = np.empty((self.m, self.n), dtype=dtype)
+        for a, b, blk in self.row_blocks(dtype):
+            out[a:b] = blk
+        return out
+
+
+class _Transposed:
+    """``M^T`` of a :class:`_Rows` for :func:`_truncate_rand` (which wants ``matmul``/``rmatmul``)."""
+
+    def __init__(self, op: _Rows) -> None:
+        self.op = op
+        self.m, self.n = op.n, op.m
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.m, self.n
+
+    def matmul(self, x: np.ndarray, tick: Callable[[], None] | None = None) -> np.ndarray:
+        return self.op.rmatmul(x, tick)
+
+    def rmatmul(self, y: np.ndarray, tick: Callable[[], None] | None = None) -> np.ndarray:
+        return self.op.matmul(y, tick)
+
+
+class _RightTruncation:
+    """``M ~ C V^T`` with ``V`` (``n x r``) orthonormal: ``V^T`` is the next right core."""
+
+    def __init__(self, v: np.ndarray, c: np.ndarray, norm2: float, kept: float, capped: bool,
+                 method: str, c_norm2: float) -> None:
+        self.v, self.c, self.capped, self.method = v, c, capped, method
+        self.norm2, self.kept, self.c_norm2 = norm2, kept, c_norm2
+        self.discarded = max(0.0, norm2 - kept)
+
+
+def _truncate_right(op: _Rows, norm2: float | None, rel: float, max_rank: int | None,
+                    dtype: np.dtype, progress: ProgressCallback | None, label: str,
+                    keep_c: bool = True) -> _RightTruncation:
+    """:func:`_truncate_right_fast`, falling back to an exact SVD when LAPACK fails."""
+    try:
+        return _truncate_right_fast(op, norm2, rel, max_rank, dtype, progress, label, keep_c)
+    except np.linalg.LinAlgError as exc:
+        log.warning("%s: %s; retrying with an exact SVD", label, exc)
+        tr = _right_svd(op, rel, max_rank, dtype, progress, label)
+        tr.method += "-fallback"
+        return tr
+
+
+def _right_svd(op: _Rows, rel: float, max_rank: int | None, dtype: np.dtype,
+               progress: ProgressCallback | None, label: str) -> _RightTruncation:
+    """Exact float64 SVD ``M = C V^T`` (tight tolerances; the fallback)."""
+    m, n = op.shape
+    s = min(m, n)
+    check_memory(8 * (m * n * 2 + s * (m + n) + s * s), f"{label} (exact SVD {m} x {n})")
+    report(progress, 0.1, f"{label}: exact SVD ({m} x {n})")
+    a = op.dense(np.dtype(np.float64))
+    try:
+        _, sv, vt = scipy.linalg.svd(a, full_matrices=False, check_finite=False,
+                                     lapack_driver="gesdd")
+    except np.linalg.LinAlgError:
+        _, sv, vt = scipy.linalg.svd(a, full_matrices=False, check_finite=False,
+                                     lapack_driver="gesvd")
+    norm2 = _sq_norm(a)
+    r, capped = _select_rank(sv ** 2, norm2, rel * norm2, max_rank)
+    v = np.ascontiguousarray(vt[:r].T)
+    c = (a @ v).astype(dtype)
+    tail = float(np.sum(sv[r:].astype(np.float64) ** 2))
+    return _RightTruncation(v.astype(dtype), c, norm2, max(0.0, norm2 - tail),
+                            capped and tail > rel * norm2, "svd64", _sq_norm(c))
+
+
+def _truncate_right_fast(op: _Rows, norm2: float | None, rel: float, max_rank: int | None,
+                         dtype: np.dtype, progress: ProgressCallback | None, label: str,
+                         keep_c: bool) -> _RightTruncation:
+    """Truncate ``M ~ C V^T`` to the smallest rank whose measured discarded energy fits.
+
+    Tall ``M`` (``n <= m``, the usual case of a right-to-left sweep): Gram of
+    the columns, ``V`` from its (partial) eigendecomposition re-orthonormalised
+    in float64, ``C = M V`` with the energy of every column measured
+    (``||M||^2 - ||M V||^2`` is exact for orthonormal ``V``), the rank grown
+    until the measured tail fits. Wide ``M``: the left-sweep truncation
+    ``M ~ U B`` and a QR of ``B^T``. Too large a short side: the randomized
+    range finder on ``M^T``. With ``keep_c=False`` the projection ``C`` is not
+    stored (the next step recomputes it from ``V`` on the fly): the kept
+    energy is then ``trace(V^T G V)`` of the float64 Gram.
+    """
+    m, n = op.shape
+    s = min(m, n)
+    if dtype == np.float32 and rel >= _GRAM32_MIN_BUDGET and keep_c:
+        gdtype = np.dtype(np.float32)
+    elif rel >= _GRAM64_MIN_BUDGET:
+        gdtype = np.dtype(np.float64)
+    else:
+        return _right_svd(op, rel, max_rank, dtype, progress, label)
+    if n > m or s > _GRAM_MAX:
+        if n > m:  # wide: M ~ U B (U orthonormal), B^T = Q R, so M ~ (U R^T) Q^T
+            tr = _truncate(_Matrix(op.dense(dtype)), norm2, rel, max_rank, dtype, progress,
+                           label)
+        else:
+            if norm2 is None:
+                norm2 = sum(_sq_norm(b) for _, _, b in op.row_blocks(gdtype))
+            tr = _truncate_rand(_Transposed(op), norm2, rel, max_rank, dtype, gdtype,  # type: ignore[arg-type]
+                                progress, label)
+            return _RightTruncation(tr.u, np.ascontiguousarray(tr.c.T), tr.norm2, tr.kept,
+                                    tr.capped, tr.method, _sq_norm(tr.c))
+        q, rr = np.linalg.qr(tr.c.T.astype(np.float64))
+        c = (tr.u.astype(np.float64) @ rr.T).astype(dtype)
+        return _RightTruncation(q.astype(dtype), c, tr.norm2, tr.kept, tr.capped, tr.method,
+                                _sq_norm(c))
+
+    itemsize = gdtype.itemsize
+    acc = np.float64 if (s * s * 8 <= (64 << 20) or not keep_c) else gdtype
+    work = s * s * (8 + 4 * itemsize) + 2 * _BLOCK_ELEMS * itemsize
+    if keep_c:
+        work += m * min(s, max_rank or s) * (itemsize + dtype.itemsize)
+    check_memory(int(work), f"{label} (Gram {s} x {s})")
+    gram = np.zeros((s, s), dtype=acc)
+    measured = 0.0
+    for _, b, blk in op.row_blocks(gdtype):
+        syrk_add(gram, blk.T)
+        if norm2 is None:
+            measured += _sq_norm(blk)
+        report(progress, 0.6 * b / m, f"{label}: Gram matrix")
+    symmetrize_upper(gram)
+    if norm2 is None:
+        norm2 = measured
+    allowance = rel * norm2
+    gram64 = gram if not keep_c else None
+    gram = gram.astype(gdtype, copy=False)
+    report(progress, 0.6, f"{label}: eigendecomposition ({s} x {s})")
+    lam, vec, partial = _eigh_desc(gram if gram64 is None else gram.copy(), norm2, allowance,
+                                   max_rank)
+    r, capped = _select_rank(lam, norm2, allowance, max_rank)
+    if not capped:
+        r = min(vec.shape[1], r + max(1, r // 50), max_rank or s)
+    while True:
+        v = _orthonormalize(np.ascontiguousarray(vec[:, :r], dtype=np.float64))
+        if gram64 is not None:
+            # energy of every column of M V from the float64 Gram: v_i^T G v_i
+            col_e = np.einsum("ij,ij->j", v, gram64 @ v)
+            c = None
+        else:
+            report(progress, 0.8, f"{label}: projecting onto rank {r}")
+            vg = v.astype(gdtype)
+            c = np.empty((m, r), dtype=gdtype)
+            col_e = np.zeros(r)
+            for a, b, blk in op.row_blocks(gdtype):
+                part = blk @ vg
+                col_e += np.einsum("ij,ij->j", part, part, dtype=np.float64)
+                c[a:b] = part
+                report(progress, 0.8 + 0.2 * b / m, f"{label}: projecting onto rank {r}")
+        cum = np.cumsum(col_e)
+        kept = float(cum[-1])
+        if not capped:
+            fits = np.flatnonzero(norm2 - cum <= allowance)
+            if fits.size and fits[0] + 1 < r:
+                r = int(fits[0]) + 1
+                v, kept = v[:, :r], float(cum[r - 1])
+                if c is not None:
+                    c = np.ascontiguousarray(c[:, :r])
+        if r >= s:
+            kept = norm2
+        discarded = max(0.0, norm2 - kept)
+        if discarded <= allowance or capped or r >= s:
+            break
+        new_r = min(s, r + max(1, r // 20))
+        if max_rank is not None and new_r > max_rank:
+            new_r, capped = max_rank, True
+            if new_r == r:
+                break
+        log.debug("%s: measured tail %.3g > budget %.3g at rank %d; trying %d", label,
+                  discarded, allowance, r, new_r)
+        if new_r > vec.shape[1]:
+            lam, vec, partial = _eigh_desc(gram, norm2, allowance, max_rank, full=True)
+        r = new_r
+    del gram
+    method = ("gram32" if gdtype == np.float32 else "gram64") + ("r" if partial else "")
+    if c is None:
+        c_out = np.empty((0, r), dtype=dtype)
+        c_norm2 = kept
+    else:
+        c_out = c.astype(dtype, copy=False)
+        c_norm2 = kept if c_out is c else _sq_norm(c_out)
+    return _RightTruncation(np.ascontiguousarray(v, dtype=dtype), c_out, norm2, kept,
+                            capped and discarded > allowance, method, c_norm2)
+
+
+def _tt_svd_right(view: np.ndarray, eps: float, max_rank: int | None, cdtype: np.dtype,
+                  progress: ProgressCallback | None, budget: Budget
+                  ) -> tuple[list[np.ndarray], list[str], float, float, bool]:
+    """Right-to-left TT-SVD of ``view`` (already in TT order, ``ndim >= 2``).
+
+    Step ``j`` truncates ``M = (i_0 .. i_{k-1}) x (i_k, r_{k+1})`` for ``k = N-1 .. 1``
+    as ``C V^T`` with ``V`` orthonormal; ``V^T`` becomes core ``k`` and ``C`` is
+    the next step's matrix. The first projection ``A V`` (a whole input's worth
+    of rows) is never stored: the second step applies ``V`` to each input block
+    as it reads it. The error composes exactly as in the left sweep (the right
+    cores are orthonormal). Returns ``(cores, methods, norm2, spent, capped)``.
+    """
+    dims = view.shape
+    nd = len(dims)
+    n_steps = nd - 1
+    cores: list[np.ndarray | None] = [None] * nd
+    methods: list[str] = []
+    spent = 0.0
+    capped_any = False
+    norm2: float | None = None
+    cur_norm2: float | None = None
+    op = _Rows(view, nd - 1)
+    r_next = 1
+    for j in range(n_steps):
+        k = nd - 1 - j  # core being formed
+        if norm2 is None:
+            rel = eps * eps / n_steps
+        else:
+            allowance = _step_allowance(eps * eps * norm2, spent, j, n_steps, budget)
+            rel = allowance / cur_norm2 if cur_norm2 else 1.0
+        label = f"TT-SVD step {j + 1}/{n_steps} (right to left)"
+        sub = None
+        if progress is not None:
+            lo, hi = _step_fraction(dims[::-1], j)
+
+            def sub(f: float, msg: str, lo: float = lo, hi: float = hi) -> object:
+                return progress(lo + (hi - lo) * f, msg)
+        # the first step of a >= 3-mode tensor keeps only V: step 2 reads A V on the fly
+        lazy = j == 0 and nd >= 3
+        tr = _truncate_right(op, cur_norm2, rel, max_rank, cdtype, sub, label,
+                             keep_c=not lazy)
+        if norm2 is None:
+            norm2 = tr.norm2
+        r = tr.v.shape[1]
+        cores[k] = np.ascontiguousarray(tr.v.T).reshape(r, dims[k], r_next)
+        methods.append(tr.method)
+        spent += tr.discarded
+        capped_any |= tr.capped
+        log.debug("%s: rank %d, discarded %.4g (%s)", label, r, tr.discarded, tr.method)
+        cur_norm2 = tr.c_norm2
+        if lazy:
+            op = _Rows(view, nd - 2, right=tr.v)
+        elif k > 1:
+            op = _Rows(tr.c.reshape(*dims[:k], r), k - 1)
+        else:
+            cores[0] = tr.c.reshape(1, dims[0], r)
+        r_next = r
+        del tr
+    methods.reverse()  # per core boundary, left to right like the left sweep
+    assert norm2 is not None
+    return [c for c in cores if c is not None], methods, norm2, spent, capped_any
+
+
+def _choose_sweep(dims: Sequence[int]) -> Literal["left", "right"]:
+    """The direction whose second step is cheaper in the worst case.
+
+    The first two steps work on a whole input's worth of values, so their
+    short sides dominate the cost: ``min(I_0 I_1, rest)`` from the left,
+    ``min(I_{N-2} I_{N-1}, rest)`` from the right (a BTF x, y, c, v, l:
+    19683 vs 6561). Ties go to the left.
+    """
+    if len(dims) < 4:
+        return "left"
+    size = float(np.prod(dims, dtype=np.float64))
+    left = min(dims[0] * dims[1], size / (dims[0] * dims[1]))
+    right = min(dims[-1] * dims[-2], size / (dims[-1] * dims[-2]))
+    return "right" if right < left else "left"
+
+
+# --------------------------------------------------------------------------
 # TT-SVD
 # --------------------------------------------------------------------------
 
@@ -521,6 +866,7 @@ def tt_svd(
     *,
     budget: Budget = "adaptive",
     dtype: DTypeLike = np.float32,
+    sweep: Literal["auto", "left", "right"] = "auto",
 ) -> TensorTrain:
     """Compress a dense tensor into a tensor train with relative error at most ``eps``.
 
@@ -550,6 +896,14 @@ def tt_svd(
         (Oseledets' ``eps / sqrt(N-1)`` threshold). Both guarantee ``eps``.
     dtype
         Compute and storage dtype of the cores: float32 (default) or float64.
+    sweep
+        ``"left"``: the classic left-to-right TT-SVD (left-orthonormal cores, the
+        norm in the last core). ``"right"``: right to left (right-orthonormal
+        cores, the norm in the first core; its first projection is never
+        stored). Same guarantee, same exact error; ranks may differ slightly.
+        ``"auto"`` (default) takes the direction whose second step - the last
+        one on a whole input's worth of values - has the smaller short side in
+        the worst case: right to left for a BTF in order x, y, c, v, l.
 
     Returns
     -------
@@ -580,12 +934,33 @@ def tt_svd(
         max_rank = int(max_rank)
     if budget not in ("adaptive", "uniform"):
         raise ValueError(f"budget must be 'adaptive' or 'uniform', got {budget!r}")
+    if sweep not in ("auto", "left", "right"):
+        raise ValueError(f"sweep must be 'auto', 'left' or 'right', got {sweep!r}")
     if a.dtype == np.bool_:
         a = a.view(np.uint8)
+    progress = with_eta(progress)
 
     view = a.transpose(perm)  # strided view: no permuted copy
     dims = view.shape
     nd = len(dims)
+    if sweep == "auto":
+        sweep = _choose_sweep(dims)
+    if sweep == "right" and nd >= 2:
+        # plan the largest stored projection: step 2's C (worst-case rank)
+        if nd >= 3:
+            rows = int(np.prod(dims[:-2], dtype=np.int64))
+            r_max = min(rows, dims[-2] * dims[-1], max_rank or rows)
+        else:
+            rows, r_max = dims[0], min(dims[0], dims[1], max_rank or dims[0])
+        check_memory(rows * r_max * cdtype.itemsize + 3 * _BLOCK_ELEMS * 8,
+                     f"TT-SVD of a {a.shape} {a.dtype} array")
+        report(progress, 0.0, "TT-SVD: starting (right to left)")
+        log.info("TT-SVD of %s (%s), order %s, eps %g, budget %s, right to left", a.shape,
+                 a.dtype, perm, eps, budget)
+        cores_r, methods_r, norm2_r, spent_r, capped_r = _tt_svd_right(
+            view, eps, max_rank, cdtype, progress, budget)
+        return _finish_tt(cores_r, perm, eps, max_rank, norm2_r, spent_r, capped_r,
+                          methods_r, progress)
     # plan the first step from the shapes: blocks, the first C matrix (worst case rank n0)
     first_rows = dims[0]
     first_cols = int(np.prod(dims[1:], dtype=np.int64))
@@ -641,12 +1016,18 @@ def tt_svd(
         methods.append("none")
         norm2 = _sq_norm(cores[0])
     assert norm2 is not None
+    return _finish_tt(cores, perm, eps, max_rank, norm2, spent, capped_any, methods, progress)
+
+
+def _finish_tt(cores: list[np.ndarray], perm: tuple[int, ...], eps: float,
+               max_rank: int | None, norm2: float, spent: float, capped_any: bool,
+               methods: list[str], progress: ProgressCallback | None) -> TensorTrain:
     report(progress, 1.0, "TT-SVD: done")
     error = math.sqrt(spent / norm2) if norm2 > 0 else 0.0
     if capped_any and error > eps:
         warnings.warn(f"max_rank={max_rank} binds: the achieved relative error {error:.4g} "
                       f"exceeds eps={eps:g}; raise max_rank to meet the tolerance",
-                      ToleranceWarning, stacklevel=2)
+                      ToleranceWarning, stacklevel=3)
     return TensorTrain(cores, perm, error=error, norm=math.sqrt(norm2), rank_capped=capped_any,
                        eps=eps, methods=tuple(methods))
 

@@ -47,12 +47,12 @@ from typing import Any, Literal
 
 import numpy as np
 import scipy.linalg
-import scipy.linalg.blas as blas
 from numpy.typing import ArrayLike, DTypeLike
 
 from .._validate import check_array, check_eps, check_indices, check_memory
 from ..progress import ProgressCallback, report, scaled
-from .base import Decomposition, balance_powers_of_two, relative_difference
+from .base import (Decomposition, balance_powers_of_two, relative_difference, symmetrize_upper,
+                   syrk_add)
 
 __all__ = ["Tucker", "paper_ranks", "plan_memory", "tucker"]
 
@@ -102,17 +102,6 @@ def _as3(t: np.ndarray, mode: int) -> tuple[np.ndarray, int, int, int]:
     return t.reshape(a, t.shape[mode], b), a, t.shape[mode], b
 
 
-def _syrk_add(g: np.ndarray, m: np.ndarray) -> None:
-    """``g += m @ m.T`` (upper triangle) with BLAS syrk, without copying ``m``."""
-    f = blas.dsyrk if m.dtype == np.float64 else blas.ssyrk
-    if m.flags.c_contiguous:
-        g += f(1.0, m.T, trans=1)
-    elif m.flags.f_contiguous:
-        g += f(1.0, m, trans=0)
-    else:
-        g += f(1.0, np.ascontiguousarray(m).T, trans=1)
-
-
 class _Buffers:
     """Reusable scratch arrays: fresh large allocations page-fault on every block."""
 
@@ -146,9 +135,9 @@ def _gram(t: np.ndarray, mode: int, work: np.dtype, progress: ProgressCallback |
             m = bufs.get(0, (n, ka, kb))
             np.copyto(m, x.transpose(1, 0, 2), casting="unsafe")
             m = m.reshape(n, ka * kb)
-        _syrk_add(g, m)
+        syrk_add(g, m)
         report(progress, (k + 1) / total, what)
-    return np.triu(g) + np.triu(g, 1).T
+    return symmetrize_upper(g)
 
 
 def _ttm(t: np.ndarray, mode: int, u: np.ndarray, work: np.dtype,
