@@ -590,8 +590,8 @@ def test_right_sweep_keeps_the_bound_and_matches_the_left_one(rng, eps):
     assert right.error == pytest.approx(true, rel=2e-3, abs=1e-6)
     assert right.n_params <= 1.3 * left.n_params
     assert len(right.methods) == a.ndim - 1
-    # right-orthonormal cores 1..N-1: each (R_k, I_k R_k+1) unfolding has orthonormal rows
-    for core in right.cores[1:]:
+    # right-orthonormal cores 2..N-1: each (R_k, I_k R_k+1) unfolding has orthonormal rows
+    for core in right.cores[2:]:  # core 1 may hold B of a wide last step
         g = core.reshape(core.shape[0], -1).astype(np.float64)
         np.testing.assert_allclose(g @ g.T, np.eye(core.shape[0]), atol=1e-4)
 
@@ -667,3 +667,12 @@ def test_right_sweep_cancels_inside_a_step(rng):
 def test_bad_sweep_is_refused():
     with pytest.raises(ValueError, match="sweep"):
         tt_svd(np.ones((2, 3, 4)), 0.1, sweep="up")
+
+
+@pytest.mark.parametrize("m,big,r", [(1000, 37, 20), (5, 3, 1), (30000, 50, 49)])
+def test_compacting_columns_in_place_keeps_the_values(rng, m, big, r):
+    c = rng.standard_normal((m, big)).astype(np.float32)
+    ref = c[:, :r].copy()
+    out = ttmod._compact_columns(c, r)
+    assert np.shares_memory(out, c) and out.flags.c_contiguous
+    np.testing.assert_array_equal(out, ref)

@@ -241,9 +241,13 @@ def _subspace_eigh(gram: np.ndarray, k: int, iters: int = 2) -> tuple[np.ndarray
     """
     s = gram.shape[0]
     rng = np.random.default_rng(0x5EED)
-    q = np.linalg.qr(gram @ rng.standard_normal((s, k)).astype(gram.dtype))[0]
+
+    def orth(y: np.ndarray) -> np.ndarray:  # in the Gram's dtype (numpy's qr works in float64)
+        return scipy.linalg.qr(y, mode="economic", overwrite_a=True, check_finite=False)[0]
+
+    q = orth(gram @ rng.standard_normal((s, k)).astype(gram.dtype))
     for _ in range(iters):
-        q = np.linalg.qr(gram @ q)[0]
+        q = orth(gram @ q)
     t = q.T @ (gram @ q)
     t = (t + t.T) * 0.5
     lam, w = scipy.linalg.eigh(t, check_finite=False)
@@ -256,13 +260,16 @@ def _eigh_desc(gram: np.ndarray, norm2: float, allowance: float, max_rank: int |
 
     For large matrices whose needed rank is a small part of the size, a
     randomized subspace iteration (a few GEMMs) replaces the full ``eigh``
-    (whose tridiagonalisation is slow, memory-bound BLAS-2). The subspace grows
-    until the predicted rank uses at most 80% of it. Returns ``(lam, vec, partial)``.
+    (whose tridiagonalisation is slow, memory-bound BLAS-2). The subspace is
+    ``s / 8``, then ``s / 4``, and must hold the predicted rank with 20% to
+    spare; beyond that a subspace iteration costs about as much as the full
+    ``eigh`` (measured at ``s = 2349``: 16 s for ``k = s / 2`` and for the full
+    ``eigh``, 4-6 s for ``s / 8`` and ``s / 4``). Returns ``(lam, vec, partial)``.
     """
     s = gram.shape[0]
     if not full and s >= _PARTIAL_EIGH_MIN:
         k = max(_PARTIAL_K_MIN, s // 8)
-        while 2 * k < s:
+        while 4 * k <= s:
             lam, vec = _subspace_eigh(gram, k)
             r, capped = _select_rank(lam, norm2, allowance, max_rank)
             if r <= 0.8 * k:
@@ -617,10 +624,11 @@ class _RightTruncation:
 
 def _truncate_right(op: _Rows, norm2: float | None, rel: float, max_rank: int | None,
                     dtype: np.dtype, progress: ProgressCallback | None, label: str,
-                    keep_c: bool = True) -> _RightTruncation:
+                    keep_c: bool = True, last: bool = False) -> _RightTruncation:
     """:func:`_truncate_right_fast`, falling back to an exact SVD when LAPACK fails."""
     try:
-        return _truncate_right_fast(op, norm2, rel, max_rank, dtype, progress, label, keep_c)
+        return _truncate_right_fast(op, norm2, rel, max_rank, dtype, progress, label, keep_c,
+                                    last)
     except np.linalg.LinAlgError as exc:
         log.warning("%s: %s; retrying with an exact SVD", label, exc)
         tr = _right_svd(op, rel, max_rank, dtype, progress, label)
@@ -651,9 +659,24 @@ def _right_svd(op: _Rows, rel: float, max_rank: int | None, dtype: np.dtype,
                             capped and tail > rel * norm2, "svd64", _sq_norm(c))
 
 
+def _compact_columns(c: np.ndarray, r: int) -> np.ndarray:
+    """The first ``r`` columns of a C-contiguous matrix, compacted in place (no second copy).
+
+    Rows move towards the start of the buffer in chunks; numpy buffers any
+    overlap of a chunk with its source. Returns a contiguous view of the buffer.
+    """
+    m, big = c.shape
+    flat = c.reshape(-1)
+    step = max(1, (1 << 20) // max(1, big))
+    for a in range(0, m, step):
+        b = min(m, a + step)
+        flat[a * r:b * r].reshape(b - a, r)[...] = c[a:b, :r]
+    return flat[:m * r].reshape(m, r)
+
+
 def _truncate_right_fast(op: _Rows, norm2: float | None, rel: float, max_rank: int | None,
                          dtype: np.dtype, progress: ProgressCallback | None, label: str,
-                         keep_c: bool) -> _RightTruncation:
+                         keep_c: bool, last: bool = False) -> _RightTruncation:
     """Truncate ``M ~ C V^T`` to the smallest rank whose measured discarded energy fits.
 
     Tall ``M`` (``n <= m``, the usual case of a right-to-left sweep): Gram of
@@ -678,6 +701,9 @@ def _truncate_right_fast(op: _Rows, norm2: float | None, rel: float, max_rank: i
         if n > m:  # wide: M ~ U B (U orthonormal), B^T = Q R, so M ~ (U R^T) Q^T
             tr = _truncate(_Matrix(op.dense(dtype)), norm2, rel, max_rank, dtype, progress,
                            label)
+            if last:  # the last step needs no orthonormal right factor: cores U and B
+                return _RightTruncation(tr.c.T, tr.u, tr.norm2, tr.kept, tr.capped, tr.method,
+                                        tr.c_norm2)
         else:
             if norm2 is None:
                 norm2 = sum(_sq_norm(b) for _, _, b in op.row_blocks(gdtype))
@@ -724,6 +750,7 @@ def _truncate_right_fast(op: _Rows, norm2: float | None, rel: float, max_rank: i
         else:
             report(progress, 0.8, f"{label}: projecting onto rank {r}")
             vg = v.astype(gdtype)
+            c = None  # free a previous attempt before allocating the next
             c = np.empty((m, r), dtype=gdtype)
             col_e = np.zeros(r)
             for a, b, blk in op.row_blocks(gdtype):
@@ -739,7 +766,7 @@ def _truncate_right_fast(op: _Rows, norm2: float | None, rel: float, max_rank: i
                 r = int(fits[0]) + 1
                 v, kept = v[:, :r], float(cum[r - 1])
                 if c is not None:
-                    c = np.ascontiguousarray(c[:, :r])
+                    c = _compact_columns(c, r)
         if r >= s:
             kept = norm2
         discarded = max(0.0, norm2 - kept)
@@ -790,6 +817,7 @@ def _tt_svd_right(view: np.ndarray, eps: float, max_rank: int | None, cdtype: np
     cur_norm2: float | None = None
     op = _Rows(view, nd - 1)
     r_next = 1
+    done = 0.0
     for j in range(n_steps):
         k = nd - 1 - j  # core being formed
         if norm2 is None:
@@ -800,14 +828,18 @@ def _tt_svd_right(view: np.ndarray, eps: float, max_rank: int | None, cdtype: np
         label = f"TT-SVD step {j + 1}/{n_steps} (right to left)"
         sub = None
         if progress is not None:
-            lo, hi = _step_fraction(dims[::-1], j)
+            # re-planned with the ranks found so far, so the ETA sharpens step by step
+            work = _step_work(dims[::-1], j, r_next)
+            lo = done
+            hi = lo + (1.0 - lo) * work[0] / (sum(work) or 1.0)
+            done = hi
 
             def sub(f: float, msg: str, lo: float = lo, hi: float = hi) -> object:
                 return progress(lo + (hi - lo) * f, msg)
         # the first step of a >= 3-mode tensor keeps only V: step 2 reads A V on the fly
         lazy = j == 0 and nd >= 3
         tr = _truncate_right(op, cur_norm2, rel, max_rank, cdtype, sub, label,
-                             keep_c=not lazy)
+                             keep_c=not lazy, last=k == 1)
         if norm2 is None:
             norm2 = tr.norm2
         r = tr.v.shape[1]
@@ -1030,6 +1062,24 @@ def _finish_tt(cores: list[np.ndarray], perm: tuple[int, ...], eps: float,
                       ToleranceWarning, stacklevel=3)
     return TensorTrain(cores, perm, error=error, norm=math.sqrt(norm2), rank_capped=capped_any,
                        eps=eps, methods=tuple(methods))
+
+
+def _step_work(dims: Sequence[int], k: int, r: int) -> list[float]:
+    """Work model of steps ``k, k+1, ...`` (sweep order) given the rank ``r`` entering step ``k``.
+
+    Gram pass ``m n s`` plus ``10 s^3`` for the eigensolver per step; a later
+    rank is guessed as half its worst case (the ETA is re-planned once known).
+    """
+    size = float(r) * float(np.prod(dims[k:], dtype=np.float64))
+    work = []
+    for j in range(k, len(dims) - 1):
+        m = r * dims[j]
+        n = max(1.0, size / m)
+        s = min(m, n)
+        work.append(m * n * s + 10.0 * s ** 3)
+        r = max(1, int(s) // 2)
+        size = r * n
+    return work
 
 
 def _step_fraction(dims: Sequence[int], k: int) -> tuple[float, float]:

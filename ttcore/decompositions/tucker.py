@@ -50,7 +50,7 @@ import scipy.linalg
 from numpy.typing import ArrayLike, DTypeLike
 
 from .._validate import check_array, check_eps, check_indices, check_memory
-from ..progress import ProgressCallback, report, scaled
+from ..progress import ProgressCallback, report, scaled, with_eta
 from .base import (Decomposition, balance_powers_of_two, relative_difference, symmetrize_upper,
                    syrk_add)
 
@@ -345,6 +345,7 @@ def tucker(
         When ``progress`` asked to stop.
     """
     a = check_array(array)
+    progress = with_eta(progress)
     if (ranks is None) == (eps is None):
         raise ValueError("give exactly one of ranks (per-mode ranks) and eps (relative "
                          f"tolerance); got ranks={ranks!r}, eps={eps!r}")
