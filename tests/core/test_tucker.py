@@ -387,3 +387,78 @@ def test_float32_miss_falls_back_to_float64(rng, monkeypatch, caplog):
     assert t.core.dtype == np.float64
     assert t.error <= 1e-5
     assert rel(dense(t), a.astype(np.float64)) <= 1e-5
+
+
+# ---- streamed HOOI (large fixed-rank jobs) -------------------------------------------
+
+@pytest.fixture
+def streamed(monkeypatch):
+    """Every fixed-rank job takes the streamed path."""
+    monkeypatch.setattr(tk, "STREAM_ABOVE_BYTES", 0)
+
+
+@pytest.mark.parametrize("ranks,iters", [((6, 5, 3, 4, 4), 0), ((6, 5, 3, 4, 4), 3),
+                                         ((11, 10, 3, 8, 9), 3), ((4, 10, 2, 9, 3), 2)])
+def test_streamed_path_agrees_with_dense_reference_and_sequential(btf_like, monkeypatch,
+                                                                  ranks, iters):
+    seq = ttcore.tucker(btf_like, ranks=ranks, iters=iters)
+    monkeypatch.setattr(tk, "STREAM_ABOVE_BYTES", 0)
+    assert tk._streams(btf_like.shape, ranks, iters, 4)
+    st = ttcore.tucker(btf_like, ranks=ranks, iters=iters)
+    ref = btf_like.astype(np.float64)
+    true = float(np.linalg.norm(st.full().astype(np.float64) - ref) / np.linalg.norm(ref))
+    assert st.ranks == seq.ranks
+    assert st.error == pytest.approx(true, rel=1e-3)
+    errs = st.errors_per_iteration
+    assert len(errs) == max(1, iters + 1)
+    assert all(b <= a for a, b in zip(errs, errs[1:], strict=False))
+    assert errs[-1] == pytest.approx(st.error, rel=1e-3)
+    # HOSVD init instead of ST-HOSVD: after HOOI both reach the same error (within 1%)
+    if iters:
+        assert st.error <= seq.error * 1.01
+    for f in st.factors:
+        np.testing.assert_allclose(f.T.astype(np.float64) @ f, np.eye(f.shape[1]), atol=1e-5)
+
+
+def test_streamed_path_stays_within_its_plan_and_below_the_sequential_one(rng, monkeypatch):
+    monkeypatch.setattr(tk, "BLOCK_VALUES", 2048)
+    a = rng.integers(0, 256, size=(48, 22, 3, 18, 20)).astype(np.uint8)
+    ranks = (40, 20, 3, 16, 18)  # near-full ranks: sequential intermediates ~ the input
+    seq_plan = plan_memory(a.shape, ranks, 3, 4)
+    monkeypatch.setattr(tk, "STREAM_ABOVE_BYTES", 0)
+    plan = plan_memory(a.shape, ranks, 3, 4)
+    assert plan < 0.8 * seq_plan
+    tracemalloc.start()
+    try:
+        t = ttcore.tucker(a, ranks=ranks)
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    assert peak <= plan
+    assert t.error is not None
+
+
+def test_streamed_path_reports_progress_and_cancels_promptly(btf_like, streamed, monkeypatch):
+    monkeypatch.setattr(tk, "BLOCK_VALUES", 256)
+    seen = []
+    ttcore.tucker(btf_like, ranks=(4, 4, 3, 3, 3), progress=lambda f, m: seen.append((f, m)))
+    fr = [f for f, _ in seen]
+    assert len(fr) > 50 and fr[-1] == 1.0
+    assert all(b >= a - 1e-12 for a, b in zip(fr, fr[1:], strict=False))
+    assert any("ETA" in m for _, m in seen)
+    calls = []
+
+    def stop_in_hooi(fraction, message):
+        calls.append(message)
+        return "HOOI 1" not in message
+
+    with pytest.raises(Cancelled):
+        ttcore.tucker(btf_like, ranks=(4, 4, 3, 3, 3), progress=stop_in_hooi)
+    assert sum("HOOI" in c for c in calls) == 1
+
+
+def test_streamed_path_with_tol_and_all_full_ranks(btf_like, streamed):
+    t = ttcore.tucker(btf_like, ranks=(4, 4, 3, 3, 3), iters=20, tol=1e-3)
+    assert len(t.errors_per_iteration) < 21
+    full = ttcore.tucker(btf_like, ranks=btf_like.shape, iters=2)
+    assert full.error == pytest.approx(0.0, abs=1e-3)

@@ -838,8 +838,10 @@ def _tt_svd_right(view: np.ndarray, eps: float, max_rank: int | None, cdtype: np
                 return progress(lo + (hi - lo) * f, msg)
         # the first step of a >= 3-mode tensor keeps only V: step 2 reads A V on the fly
         lazy = j == 0 and nd >= 3
-        tr = _truncate_right(op, cur_norm2, rel, max_rank, cdtype, sub, label,
-                             keep_c=not lazy, last=k == 1)
+        # after the lazy step, ||A V|| is measured in the next Gram pass from the very
+        # operator (V as stored) rather than taken from the float64 trace
+        tr = _truncate_right(op, None if j == 1 and nd >= 3 else cur_norm2, rel, max_rank,
+                             cdtype, sub, label, keep_c=not lazy, last=k == 1)
         if norm2 is None:
             norm2 = tr.norm2
         r = tr.v.shape[1]

@@ -244,8 +244,12 @@ def plan_memory(shape: Sequence[int], ranks: Sequence[int], iters: int = 3,
                 itemsize: int = 4) -> int:
     """Peak bytes :func:`tucker` allocates for given ranks (the input itself not counted).
 
-    Simulates the ST-HOSVD and HOOI steps: at any time the running projection,
-    the one being built from it, one block and the Gram matrices are alive.
+    For the sequential path (ST-HOSVD + HOOI reusing running projections) it
+    simulates the steps: at any time the running projection, the one being
+    built from it, one block and the Gram matrices are alive. Jobs whose
+    sequential plan exceeds :data:`STREAM_ABOVE_BYTES` run streamed (see
+    :func:`_tucker_streamed`): then the largest all-but-one projection plus
+    block buffers.
 
     Parameters
     ----------
@@ -261,6 +265,13 @@ def plan_memory(shape: Sequence[int], ranks: Sequence[int], iters: int = 3,
     int
         Estimated peak working set in bytes.
     """
+    if _streams(shape, ranks, iters, itemsize):
+        return _plan_streamed(shape, ranks, itemsize)
+    return _plan_sequential(shape, ranks, iters, itemsize)
+
+
+def _plan_sequential(shape: Sequence[int], ranks: Sequence[int], iters: int,
+                     itemsize: int) -> int:
     shape, ranks = tuple(shape), tuple(ranks)
     order = _reduction_order(shape, ranks)
     size = math.prod(shape)
@@ -399,6 +410,9 @@ def _tucker(a: np.ndarray, fixed: tuple[int, ...] | None, eps: float | None, ite
                       [np.eye(n, r, dtype=work) for n, r in zip(shape, ranks0, strict=True)],
                       0.0, [0.0], 0.0)
 
+    if fixed is not None and _streams(shape, fixed, iters, work.itemsize):
+        return _tucker_streamed(a, fixed, iters, progress, tol, work, norm2, w_norm)
+
     # ---- initialisation: ST-HOSVD ----
     factors: list[np.ndarray | None] = [None] * ndim
     if fixed is not None:
@@ -474,6 +488,164 @@ def _tucker(a: np.ndarray, fixed: tuple[int, ...] | None, eps: float | None, ite
     full_factors = [np.eye(shape[n], dtype=work) if f is None else f.astype(work)
                     for n, f in enumerate(factors)]
     return Tucker(core, full_factors, error=errors[-1], errors_per_iteration=errors,
+                  norm=math.sqrt(norm2))
+
+
+# ---------------------------------------------------------------------------
+# streamed HOOI (fixed ranks, large tensors): nothing of the input's size is stored
+# ---------------------------------------------------------------------------
+
+#: Fixed-rank jobs whose sequential plan exceeds this many bytes run streamed: every projection of the input is made block by
+#: block along the one mode it keeps, so no intermediate of the input's size is
+#: ever stored (near-full ranks make the sequential intermediates ~0.9 of a
+#: float32 copy each).
+STREAM_ABOVE_BYTES = 1 << 30
+
+
+def _plan_streamed(shape: Sequence[int], ranks: Sequence[int], itemsize: int = 4) -> int:
+    """Peak bytes of the streamed path: the largest all-but-one projection or the core."""
+    active = _reduction_order(shape, ranks)
+    core = math.prod(ranks)
+    big = max([core // ranks[n] * shape[n] for n in active] + [core])
+    # one projection plus its Gram, or the core being accumulated; block buffers
+    size = math.prod(shape)
+    slabs = [size // shape[n] * max(1, 4 * BLOCK_VALUES * shape[n] // size)
+             for n in set(active) | {0}]
+    block = min(size, max(slabs))  # a slab, its projections, their buffers
+    return int((big + 4 * block) * itemsize) + _fixed_overhead(shape)
+
+
+def _streams(shape: Sequence[int], ranks: Sequence[int], iters: int, itemsize: int) -> bool:
+    return _plan_sequential(shape, ranks, iters, itemsize) > STREAM_ABOVE_BYTES
+
+
+def _slab_blocks(shape: Sequence[int], axis: int) -> list[tuple[int, int]]:
+    """Index ranges along ``axis`` whose slabs hold about ``4 * BLOCK_VALUES`` values."""
+    slab = max(1, math.prod(shape) // shape[axis])
+    step = max(1, 4 * BLOCK_VALUES // slab)
+    return [(i, min(shape[axis], i + step)) for i in range(0, shape[axis], step)]
+
+
+def _project_block(blk: np.ndarray, factors: Sequence[np.ndarray | None], modes: Sequence[int],
+                   work: np.dtype) -> np.ndarray:
+    for m in modes:
+        u = factors[m]
+        assert u is not None
+        blk = _ttm(blk, m, u, work, None, "")
+    return blk
+
+
+def _project_all_but(a: np.ndarray, keep: int, factors: Sequence[np.ndarray | None],
+                     order: Sequence[int], work: np.dtype, progress: ProgressCallback | None,
+                     what: str) -> np.ndarray:
+    """``a`` projected on every factor but mode ``keep``'s, streamed over slabs of ``keep``."""
+    shape = a.shape
+    modes = [m for m in order if m != keep and factors[m] is not None]
+    out_shape = tuple(shape[m] if m == keep or factors[m] is None else factors[m].shape[1]
+                      for m in range(len(shape)))
+    out = np.empty(out_shape, dtype=work)
+    blocks = _slab_blocks(shape, keep)
+    for k, (i0, i1) in enumerate(blocks):
+        sl = (slice(None),) * keep + (slice(i0, i1),)
+        src = a[sl]
+        blk = np.empty(src.shape, dtype=work)
+        np.copyto(blk, src, casting="unsafe")
+        out[sl] = _project_block(blk, factors, modes, work)
+        del blk
+        report(progress, (k + 1) / len(blocks), what)
+    return out
+
+
+def _core_streamed(a: np.ndarray, factors: Sequence[np.ndarray | None], order: Sequence[int],
+                   work: np.dtype, progress: ProgressCallback | None) -> np.ndarray:
+    """The core ``a x_1 U_1^T ... x_N U_N^T``, streamed over slabs of mode 0 (accumulated)."""
+    shape = a.shape
+    ranks = [shape[m] if f is None else f.shape[1] for m, f in enumerate(factors)]
+    modes = [m for m in order if m != 0 and factors[m] is not None]
+    u0 = factors[0]
+    core = np.zeros(ranks, dtype=work)
+    c2 = core.reshape(ranks[0], -1)
+    blocks = _slab_blocks(shape, 0)
+    for k, (i0, i1) in enumerate(blocks):
+        blk = np.empty(a[i0:i1].shape, dtype=work)
+        np.copyto(blk, a[i0:i1], casting="unsafe")
+        blk = _project_block(blk, factors, modes, work).reshape(i1 - i0, -1)
+        if u0 is None:
+            c2[i0:i1] = blk
+        else:  # c2 += U0[i0:i1]^T blk, in row chunks so the product's temporary stays small
+            ut = np.ascontiguousarray(u0[i0:i1].T, dtype=work)
+            step = max(1, 4 * BLOCK_VALUES // max(1, blk.shape[1]))
+            for j0 in range(0, ranks[0], step):
+                c2[j0:j0 + step] += ut[j0:j0 + step] @ blk
+        del blk
+        report(progress, (k + 1) / len(blocks), "projecting the core")
+    return core
+
+
+def _tucker_streamed(a: np.ndarray, ranks: tuple[int, ...], iters: int,
+                     progress: ProgressCallback | None, tol: float | None, work: np.dtype,
+                     norm2: float, w_norm: float) -> Tucker:
+    """HOSVD + HOOI where every pass reads the input in slabs and stores only small results.
+
+    HOSVD: one Gram of the input per mode. HOOI, mode ``n``: the input
+    projected on all other factors, slab by slab along ``n`` (so each slab
+    yields whole mode-``n`` fibres), its Gram and leading eigenvectors. The
+    error after an iteration is ``||A||^2 - sum`` of the last Gram's top
+    eigenvalues (``= ||core||^2`` for those factors, float64); the best factors
+    seen are kept and the final core - one more streamed pass - gives the
+    reported error, measured from the core itself.
+    """
+    shape = a.shape
+    order = _reduction_order(shape, ranks)
+    n_pass = len(order) * (1 + iters) + 1
+    w_pass = (1.0 - w_norm) / n_pass
+    done = [0]
+
+    def next_pass() -> ProgressCallback | None:
+        lo = w_norm + w_pass * done[0]
+        done[0] += 1
+        return scaled(progress, lo, lo + w_pass)
+
+    factors: list[np.ndarray | None] = [None] * len(shape)
+    for n in order:
+        g = _gram(a, n, work, next_pass(), f"HOSVD: Gram of mode {n}")
+        factors[n], _ = _leading(g, ranks[n])
+    errors: list[float] = []
+    best = list(factors)
+    current = list(factors)
+    for it in range(iters if order else 0):
+        lam = np.zeros(1)
+        for n in order:
+            sub = next_pass()
+            y = _project_all_but(a, n, current, order, work, scaled(sub, 0.0, 0.9),
+                                 f"HOOI {it + 1}: projecting all modes but {n}")
+            # float64 products: the traces below are the errors (a float32 syrk over many
+            # terms would blur a small discarded energy by ~1e-6 of the total)
+            g = _gram(y, n, np.dtype(np.float64), scaled(sub, 0.9, 1.0),
+                      f"HOOI {it + 1}: Gram of mode {n}")
+            del y
+            if not errors:  # the HOSVD error, from the first Gram with the HOSVD factors
+                u = current[n]
+                assert u is not None
+                kept0 = float(np.einsum("ij,ij->", u, g @ u))
+                errors.append(math.sqrt(max(0.0, norm2 - kept0) / norm2))
+            current[n], lam = _leading(g, ranks[n])
+        err = math.sqrt(max(0.0, norm2 - float(np.sum(lam[:ranks[order[-1]]]))) / norm2)
+        if err <= errors[-1]:
+            best = list(current)
+        errors.append(min(err, errors[-1]))
+        if tol is not None and errors[-2] - errors[-1] < tol:
+            break
+    while done[0] < n_pass - 1:  # passes skipped by tol: keep the progress monotone
+        done[0] += 1
+    core = _core_streamed(a, best, order, work, next_pass())
+    error = _rel_error(norm2, core)
+    if not errors:
+        errors = [error]
+    log.debug("streamed Tucker: errors per iteration %s, core error %.6g", errors, error)
+    full_factors = [np.eye(shape[n], dtype=work) if f is None else f.astype(work)
+                    for n, f in enumerate(best)]
+    return Tucker(core, full_factors, error=error, errors_per_iteration=errors,
                   norm=math.sqrt(norm2))
 
 
