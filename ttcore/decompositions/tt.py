@@ -34,6 +34,16 @@ Algorithm notes (see :func:`tt_svd`):
 - Progress is reported between blocks of every pass (Gram, projection, range
   finder), so cancellation takes effect within one block's work; the only
   uninterruptible calls are LAPACK's (one ``eigh`` of at most ``8192 x 8192``).
+  Messages end with an ETA (:func:`ttcore.progress.with_eta`).
+- The sweep may run right to left (``sweep="right"``; ``"auto"`` picks it for a
+  BTF in order x, y, c, v, l): step ``k`` truncates ``M = (i_0..i_{k-1}) x
+  (i_k, r_{k+1})`` as ``C V^T`` with ``V`` orthonormal from the Gram of the
+  short column side. The first projection ``A V`` (a whole input's worth of
+  rows) is never stored - step 2 applies ``V`` to each input block as it
+  reads it - so at full size the largest array is step 2's ``C`` (196608 x
+  R3). Left to right, the same BTF's second unfolding is 59392 x 19683 at
+  R1 = 232 (the x mode barely compresses), far beyond a Gram and slow for the
+  range finder (measured: > 12 min unfinished vs about 1 min right to left).
 """
 
 from __future__ import annotations
@@ -80,6 +90,26 @@ _GRAM_MAX = 8192
 # --------------------------------------------------------------------------
 # matrix operands read in blocks
 # --------------------------------------------------------------------------
+
+
+def _blockwise(blocks: Iterator[tuple[int, int, np.ndarray]], out: np.ndarray, x: np.ndarray,
+               *, transpose: bool, accumulate: bool,
+               tick: Callable[[], None] | None) -> np.ndarray:
+    """Multiply a matrix given as ``(a, b, block)`` pieces (column or row blocks) by ``x``.
+
+    ``accumulate``: each block's product is added to ``out`` (the blocks split
+    the contracted index, so ``x[a:b]`` is used); otherwise each block fills
+    ``out[a:b]``. ``transpose`` multiplies by the transposed blocks.
+    """
+    for a, b, blk in blocks:
+        op = blk.T if transpose else blk
+        if accumulate:
+            out += op @ x[a:b]
+        else:
+            out[a:b] = op @ x
+        if tick is not None:
+            tick()
+    return out
 
 
 class _Matrix:
@@ -154,21 +184,13 @@ class _Matrix:
 
     def matmul(self, x: np.ndarray, tick: Callable[[], None] | None = None) -> np.ndarray:
         """``M @ x`` for ``x`` of shape ``(n, b)``, block by block in ``x``'s dtype."""
-        out = np.zeros((self.m, x.shape[1]), dtype=x.dtype)
-        for a, b, blk in self.col_blocks(x.dtype):
-            out += blk @ x[a:b]
-            if tick is not None:
-                tick()
-        return out
+        return _blockwise(self.col_blocks(x.dtype), np.zeros((self.m, x.shape[1]), x.dtype),
+                          x, transpose=False, accumulate=True, tick=tick)
 
     def rmatmul(self, y: np.ndarray, tick: Callable[[], None] | None = None) -> np.ndarray:
         """``M.T @ y`` for ``y`` of shape ``(m, b)``, block by block in ``y``'s dtype."""
-        out = np.empty((self.n, y.shape[1]), dtype=y.dtype)
-        for a, b, blk in self.col_blocks(y.dtype):
-            out[a:b] = blk.T @ y
-            if tick is not None:
-                tick()
-        return out
+        return _blockwise(self.col_blocks(y.dtype), np.empty((self.n, y.shape[1]), y.dtype),
+                          y, transpose=True, accumulate=False, tick=tick)
 
     def row_blocks(self, dtype: np.dtype, max_elems: int | None = None
                    ) -> Iterator[tuple[int, int, np.ndarray]]:
@@ -572,20 +594,12 @@ class _Rows:
 
     # operator interface of _Matrix used by the randomized range finder (on the transpose)
     def matmul(self, x: np.ndarray, tick: Callable[[], None] | None = None) -> np.ndarray:
-        out = np.empty((self.m, x.shape[1]), dtype=x.dtype)
-        for a, b, blk in self.row_blocks(x.dtype):
-            out[a:b] = blk @ x
-            if tick is not None:
-                tick()
-        return out
+        return _blockwise(self.row_blocks(x.dtype), np.empty((self.m, x.shape[1]), x.dtype),
+                          x, transpose=False, accumulate=False, tick=tick)
 
     def rmatmul(self, y: np.ndarray, tick: Callable[[], None] | None = None) -> np.ndarray:
-        out = np.zeros((self.n, y.shape[1]), dtype=y.dtype)
-        for a, b, blk in self.row_blocks(y.dtype):
-            out += blk.T @ y[a:b]
-            if tick is not None:
-                tick()
-        return out
+        return _blockwise(self.row_blocks(y.dtype), np.zeros((self.n, y.shape[1]), y.dtype),
+                          y, transpose=True, accumulate=True, tick=tick)
 
     def dense(self, dtype: np.dtype) -> np.ndarray:
         out = np.empty((self.m, self.n), dtype=dtype)

@@ -34,7 +34,14 @@ How it is computed (built for the full-size 1.29e9-value uint8 BTF on 2 cores):
 - The working set is planned from the shapes before anything is allocated and
   a job that would not fit is refused with :class:`~ttcore.InsufficientMemoryError`.
 - ``progress`` is called after every block, so cancellation takes effect
-  within a fraction of a second even inside a full-size pass.
+  within a fraction of a second even inside a full-size pass; messages end
+  with an ETA.
+- Large fixed-rank jobs (planned above :data:`STREAM_ABOVE_BYTES`) run
+  *streamed* instead: HOSVD from one Gram of the input per mode, and each HOOI
+  mode update projects the input on all other factors slab by slab along that
+  mode, so nothing of the input's size is stored (at near-full ranks every
+  sequential intermediate is ~0.9 of a float32 copy). Peak: the largest
+  all-but-one projection (about the core times ``I_n / R_n``).
 """
 
 from __future__ import annotations
