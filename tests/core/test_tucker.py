@@ -412,7 +412,9 @@ def test_streamed_path_agrees_with_dense_reference_and_sequential(btf_like, monk
     errs = st.errors_per_iteration
     assert len(errs) == max(1, iters + 1)
     assert all(b <= a for a, b in zip(errs, errs[1:], strict=False))
-    assert errs[-1] == pytest.approx(st.error, rel=1e-3)
+    # per-iteration errors come from float32 Gram traces: the discarded energy to ~1e-6
+    # of ||A||^2; the result's error is measured from the core
+    assert errs[-1] ** 2 == pytest.approx(st.error ** 2, abs=2e-6)
     # HOSVD init instead of ST-HOSVD: after HOOI both reach the same error (within 1%)
     if iters:
         assert st.error <= seq.error * 1.01

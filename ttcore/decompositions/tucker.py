@@ -598,7 +598,8 @@ def _tucker_streamed(a: np.ndarray, ranks: tuple[int, ...], iters: int,
     projected on all other factors, slab by slab along ``n`` (so each slab
     yields whole mode-``n`` fibres), its Gram and leading eigenvectors. The
     error after an iteration is ``||A||^2 - sum`` of the last Gram's top
-    eigenvalues (``= ||core||^2`` for those factors, float64); the best factors
+    eigenvalues (``= ||core||^2`` for those factors, up to the Gram's float32
+    block products); the best factors
     seen are kept and the final core - one more streamed pass - gives the
     reported error, measured from the core itself.
     """
@@ -626,10 +627,10 @@ def _tucker_streamed(a: np.ndarray, ranks: tuple[int, ...], iters: int,
             sub = next_pass()
             y = _project_all_but(a, n, current, order, work, scaled(sub, 0.0, 0.9),
                                  f"HOOI {it + 1}: projecting all modes but {n}")
-            # float64 products: the traces below are the errors (a float32 syrk over many
-            # terms would blur a small discarded energy by ~1e-6 of the total)
-            g = _gram(y, n, np.dtype(np.float64), scaled(sub, 0.9, 1.0),
-                      f"HOOI {it + 1}: Gram of mode {n}")
+            # blocks' products in the work dtype, summed in float64: the traces below give
+            # the errors per iteration to ~1e-6 of ||A||^2 in float32 (the final error is
+            # measured from the core itself); float64 products doubled this pass's time
+            g = _gram(y, n, work, scaled(sub, 0.9, 1.0), f"HOOI {it + 1}: Gram of mode {n}")
             del y
             if not errors:  # the HOSVD error, from the first Gram with the HOSVD factors
                 u = current[n]
