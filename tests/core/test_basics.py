@@ -7,7 +7,7 @@ from ttcore import Cancelled
 from ttcore._validate import (InsufficientMemoryError, check_array, check_eps, check_indices,
                               check_memory, check_order)
 from ttcore.metrics import psnr, psnr_from_relative_error, relative_error
-from ttcore.progress import report, scaled
+from ttcore.progress import eta_text, report, scaled, with_eta
 
 
 def test_report_cancels_on_false():
@@ -72,3 +72,23 @@ def test_metrics(rng):
     assert rel == pytest.approx(np.linalg.norm(b - a) / np.linalg.norm(a))
     assert psnr_from_relative_error(rel, np.linalg.norm(a), a.size) == pytest.approx(psnr(a, b))
     assert relative_error(np.zeros(3), np.zeros(3)) == 0.0
+
+
+@pytest.mark.parametrize("fraction,elapsed,text", [
+    (0.0, 10.0, "ETA ?"), (0.005, 10.0, "ETA ?"), (0.5, 0.5, "ETA ?"), (0.5, 30.0, "ETA 30s"),
+    (0.25, 60.0, "ETA 3m00s"), (0.1, 1000.0, "ETA 2h30m"), (1.0, 5.0, "ETA 0s")])
+def test_eta_text_extrapolates_linearly(fraction, elapsed, text):
+    assert eta_text(fraction, elapsed) == text
+
+
+def test_with_eta_appends_once_and_keeps_cancellation(monkeypatch):
+    import ttcore.progress as pr
+    clock = iter([100.0, 130.0, 160.0])
+    monkeypatch.setattr(pr.time, "perf_counter", lambda: next(clock))
+    seen = []
+    cb = with_eta(lambda f, m: seen.append(m) or f < 0.9)
+    assert with_eta(cb) is cb and with_eta(None) is None
+    report(cb, 0.5, "half")
+    assert seen == ["half (ETA 30s)"]
+    with pytest.raises(Cancelled):
+        report(cb, 0.95, "nearly")
