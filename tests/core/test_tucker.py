@@ -121,16 +121,22 @@ def test_blocked_gram_and_projection_match_dense(rng, monkeypatch, budget, mode)
     assert np.abs(y - yref).max() <= 1e-5 * np.abs(yref).max()
 
 
+def traced_peak(job):
+    """``(job(), peak bytes traced while it ran)``."""
+    tracemalloc.start()
+    try:
+        out = job()
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    return out, peak
+
+
 @pytest.mark.parametrize("ranks", [(6, 4, 3, 3, 3), (20, 20, 3, 15, 15), (45, 5, 3, 17, 4)])
 def test_working_set_stays_within_the_plan(rng, monkeypatch, ranks):
     monkeypatch.setattr(tk, "BLOCK_VALUES", 8192)  # so the arrays, not the blocks, dominate
     a = rng.integers(0, 256, size=(48, 22, 3, 18, 20)).astype(np.uint8)
-    tracemalloc.start()
-    try:
-        t = ttcore.tucker(a, ranks=ranks)
-        _, peak = tracemalloc.get_traced_memory()
-    finally:
-        tracemalloc.stop()
+    t, peak = traced_peak(lambda: ttcore.tucker(a, ranks=ranks))
     plan = plan_memory(a.shape, t.ranks, 3, 4)
     assert 0.5 * plan <= peak <= plan
 
@@ -430,12 +436,7 @@ def test_streamed_path_stays_within_its_plan_and_below_the_sequential_one(rng, m
     monkeypatch.setattr(tk, "STREAM_ABOVE_BYTES", 0)
     plan = plan_memory(a.shape, ranks, 3, 4)
     assert plan < 0.8 * seq_plan
-    tracemalloc.start()
-    try:
-        t = ttcore.tucker(a, ranks=ranks)
-        _, peak = tracemalloc.get_traced_memory()
-    finally:
-        tracemalloc.stop()
+    t, peak = traced_peak(lambda: ttcore.tucker(a, ranks=ranks))
     assert peak <= plan
     assert t.error is not None
 
