@@ -206,22 +206,18 @@ def main() -> int:
         tk = run("tucker", args, s)
         print(_line(tt))
         print(_line(tk), flush=True)
-        if "failed" not in tt:
-            ptt = run("tensorly-tt", args, s, tt_ranks=tt["ranks"])
-            print(_line(ptt), flush=True)
-            if "failed" not in ptt:
-                print(f"    TT-SVD speed-up over tensorly.tensor_train: "
-                      f"{ptt['seconds'] / tt['seconds']:.1f}x; error {tt['error']:.5f} vs "
-                      f"{ptt['error']:.5f}; peak RSS {tt['peak_rss_gib']:.2f} vs "
-                      f"{ptt['peak_rss_gib']:.2f} GiB")
-        if "failed" not in tk:
-            ptk = run("tensorly-tucker", args, s, tucker_ranks=tk["ranks"])
-            print(_line(ptk), flush=True)
-            if "failed" not in ptk:
-                print(f"    Tucker speed-up over tensorly.tucker: "
-                      f"{ptk['seconds'] / tk['seconds']:.1f}x; error {tk['error']:.5f} vs "
-                      f"{ptk['error']:.5f}; peak RSS {tk['peak_rss_gib']:.2f} vs "
-                      f"{ptk['peak_rss_gib']:.2f} GiB")
+        peers = (("TT-SVD", "tensor_train", "tensorly-tt", tt, "tt_ranks"),
+                 ("Tucker", "tucker", "tensorly-tucker", tk, "tucker_ranks"))
+        for label, peer_name, job, ours, key in peers:
+            if "failed" in ours:
+                continue
+            peer = run(job, args, s, **{key: ours["ranks"]})
+            print(_line(peer), flush=True)
+            if "failed" not in peer:
+                print(f"    {label} speed-up over tensorly.{peer_name}: "
+                      f"{peer['seconds'] / ours['seconds']:.1f}x; error {ours['error']:.5f} vs "
+                      f"{peer['error']:.5f}; peak RSS {ours['peak_rss_gib']:.2f} vs "
+                      f"{peer['peak_rss_gib']:.2f} GiB")
     return 0
 
 
