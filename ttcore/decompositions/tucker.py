@@ -58,8 +58,7 @@ from numpy.typing import ArrayLike, DTypeLike
 
 from .._validate import check_array, check_eps, check_indices, check_memory
 from ..progress import ProgressCallback, report, scaled, with_eta
-from .base import (Decomposition, balance_powers_of_two, relative_difference, symmetrize_upper,
-                   syrk_add)
+from .base import Decomposition, balance_powers_of_two, relative_difference
 
 __all__ = ["Tucker", "paper_ranks", "plan_memory", "tucker"]
 
@@ -142,9 +141,11 @@ def _gram(t: np.ndarray, mode: int, work: np.dtype, progress: ProgressCallback |
             m = bufs.get(0, (n, ka, kb))
             np.copyto(m, x.transpose(1, 0, 2), casting="unsafe")
             m = m.reshape(n, ka * kb)
-        syrk_add(g, m)
+        # numpy's m @ m.T is a syrk; one BLAS library for every product (scipy's own
+        # OpenBLAS, next to numpy's, doubled the threads on a loaded 2-core machine)
+        g += m @ m.T
         report(progress, (k + 1) / total, what)
-    return symmetrize_upper(g)
+    return g
 
 
 def _ttm(t: np.ndarray, mode: int, u: np.ndarray, work: np.dtype,
@@ -502,110 +503,318 @@ def _tucker(a: np.ndarray, fixed: tuple[int, ...] | None, eps: float | None, ite
 # streamed HOOI (fixed ranks, large tensors): nothing of the input's size is stored
 # ---------------------------------------------------------------------------
 
-#: Fixed-rank jobs whose sequential plan exceeds this many bytes run streamed: every projection of the input is made block by
-#: block along the one mode it keeps, so no intermediate of the input's size is
-#: ever stored (near-full ranks make the sequential intermediates ~0.9 of a
-#: float32 copy each).
+#: Fixed-rank jobs whose sequential plan exceeds this many bytes run streamed (see
+#: :func:`_tucker_streamed`): near-full ranks make every sequential intermediate
+#: ~0.9 of a float32 copy of the input.
 STREAM_ABOVE_BYTES = 1 << 30
 
 
+def _slab_values() -> int:
+    """Input values converted and projected at a time by the streamed passes (64 MB of float32)."""
+    return 4 * BLOCK_VALUES
+
+
+def _view(x: np.ndarray, shape: Sequence[int]) -> np.ndarray:
+    """``x`` with a new shape, never a copy (raises if the memory layout does not allow it)."""
+    v = x.view()
+    v.shape = tuple(shape)
+    return v
+
+
+def _contract(x: np.ndarray, axis: int, u: np.ndarray, out: np.ndarray) -> np.ndarray:
+    """Write ``x`` with mode ``axis`` projected on the columns of ``u`` (``I x R``) into ``out``.
+
+    ``x`` and ``out`` are C-contiguous; the axis keeps its place. One BLAS call:
+    a tall GEMM for the last axis, a wide one for the first, stacked GEMMs (one
+    per leading index) for a middle axis; a middle axis followed by fewer than
+    32 values is moved last first (one copy), so no GEMM is tiny.
+    """
+    shape = x.shape
+    a, i, b = math.prod(shape[:axis]), shape[axis], math.prod(shape[axis + 1:])
+    r = u.shape[1]
+    if b == 1:
+        np.matmul(_view(x, (a, i)), u, out=_view(out, (a, r)))
+    elif a == 1:
+        np.matmul(u.T, _view(x, (i, b)), out=_view(out, (r, b)))
+    elif b >= 32:
+        np.matmul(u.T, _view(x, (a, i, b)), out=_view(out, (a, r, b)))
+    else:
+        xt = np.ascontiguousarray(_view(x, (a, i, b)).transpose(0, 2, 1))
+        yt = _view(xt, (a * b, i)) @ u
+        _view(out, (a, r, b))[...] = _view(yt, (a, b, r)).transpose(0, 2, 1)
+    return out
+
+
+class _StreamPlan:
+    """Layouts of the streamed passes, shared by :func:`_plan_streamed` and the run.
+
+    ``order``: the modes with a factor (rank < size), in axis order; an HOOI
+    sweep updates them in this order and the last one, ``last``, also yields the
+    core. The modes kept at full rank never get projected, so the largest of them
+    (``split``, the colour mode of a BTF) cuts every pass into independent
+    chunks: the Gram of a mode is the sum of the chunks' Grams.
+
+    Mode ``n`` of a sweep (all but the last): slabs of a chunk along ``n`` are
+    converted with their axes permuted to ``(n, others..., r)`` - ``r`` the
+    smallest-rank mode, projected first with one tall GEMM - then projected on
+    the other factors by increasing rank; the last projection writes straight into
+    rows ``n0:n1`` of the chunk's all-but-``n`` projection ``Y`` (``I_n x rest``),
+    whose Gram is accumulated before the next chunk.
+
+    The last mode of the last sweep: ``Y`` for all chunks is stored with mode
+    ``n`` last (``rest x I_n``, the slabs' results written with their last two
+    axes swapped), its Gram gives the new factor, and the core is then computed
+    in place, ``rest x I_n -> rest x R_n`` row block by row block, and the
+    buffer shrunk: the core never coexists with another array of its size.
+    """
+
+    def __init__(self, shape: Sequence[int], ranks: Sequence[int]) -> None:
+        self.shape, self.ranks = tuple(shape), tuple(ranks)
+        nd = len(self.shape)
+        self.order = [n for n in range(nd) if self.ranks[n] < self.shape[n]]
+        free = [n for n in range(nd) if n not in self.order]
+        self.split = max(free, key=lambda n: (self.shape[n], -n)) if free else None
+        if self.split is None:
+            self.chunks = [slice(None)]
+        else:
+            size = self.shape[self.split]
+            step = -(-size // min(size, 3))
+            self.chunks = [slice(i, min(size, i + step)) for i in range(0, size, step)]
+        self.last = self.order[-1] if self.order else None
+
+    def extent(self, m: int, chunk: slice, projected: bool = True) -> int:
+        """Size of mode ``m`` in a pass over ``chunk`` (its rank if it gets projected)."""
+        if m == self.split:
+            return len(range(*chunk.indices(self.shape[m])))
+        return self.ranks[m] if projected and m in self.order else self.shape[m]
+
+    def mode_chain(self, n: int) -> tuple[list[int], list[int]]:
+        """``(perm, projected)`` for the update of mode ``n`` (``Y`` rows along ``n``)."""
+        contracted = [m for m in self.order if m != n]
+        if not contracted:
+            return [n] + [m for m in range(len(self.shape)) if m != n], []
+        # cheapest first (a projection costs 2 R_m per value): the smallest rank is moved
+        # last for one tall GEMM, the others follow as stacked GEMMs by increasing rank
+        by_cost = sorted(contracted, key=lambda m: (self.ranks[m], -m))
+        r = by_cost[0]
+        perm = [n] + [m for m in range(len(self.shape)) if m not in (n, r)] + [r]
+        return perm, by_cost
+
+    def last_chain(self) -> tuple[list[int], list[int]]:
+        """``(perm, projected)`` for the last mode: ``perm`` ends ``(n, r)``, ``r`` the last other axis."""
+        n = self.last
+        assert n is not None
+        others = [m for m in range(len(self.shape)) if m != n]
+        perm = others[:-1] + [n, others[-1]]
+        contracted = [m for m in perm if m in self.order and m != n]
+        # the last axis first (a tall GEMM), then right to left (the first axis is a wide GEMM)
+        return perm, sorted(contracted, key=lambda m: -perm.index(m))
+
+    def y_shape(self, n: int, chunk: slice) -> tuple[int, ...]:
+        perm, _ = self.mode_chain(n)
+        return (self.shape[n],) + tuple(self.extent(m, chunk) for m in perm[1:])
+
+    def big_shape(self) -> tuple[int, ...]:
+        n = self.last
+        assert n is not None
+        return tuple(self.shape[m] if m == self.split else self.extent(m, slice(None))
+                     for m in range(len(self.shape)) if m != n) + (self.shape[n],)
+
+    def thickness(self, n: int, chunk: slice, values: int | None = None) -> int:
+        values = values or _slab_values()
+        unit = math.prod(self.extent(m, chunk, False) for m in range(len(self.shape)) if m != n)
+        return max(1, min(self.shape[n], values // max(1, unit)))
+
+    def slab_values(self) -> int:
+        """Largest slab (converted input) of any pass; its projections are no larger."""
+        if self.last is None:
+            return 0
+        out = 0
+        for chunk in self.chunks:
+            for n, values in [(m, _slab_values()) for m in self.order] + [(self.last,
+                                                                         2 * _slab_values())]:
+                unit = math.prod(self.extent(m, chunk, False)
+                                 for m in range(len(self.shape)) if m != n)
+                out = max(out, unit * self.thickness(n, chunk, values))
+        return out
+
+
 def _plan_streamed(shape: Sequence[int], ranks: Sequence[int], itemsize: int = 4) -> int:
-    """Peak bytes of the streamed path: the largest all-but-one projection or the core."""
-    active = _reduction_order(shape, ranks)
-    core = math.prod(ranks)
-    big = max([core // ranks[n] * shape[n] for n in active] + [core])
-    # one projection plus its Gram, or the core being accumulated; block buffers
-    size = math.prod(shape)
-    slabs = [size // shape[n] * max(1, 4 * BLOCK_VALUES * shape[n] // size)
-             for n in set(active) | {0}]
-    block = min(size, max(slabs))  # a slab, its projections, their buffers
-    return int((big + 4 * block) * itemsize) + _fixed_overhead(shape)
+    """Peak bytes of the streamed path: one all-but-one projection (the last mode's, which
+    becomes the core, or a chunk's) plus the slab buffers."""
+    p = _StreamPlan(shape, ranks)
+    if p.last is None:  # nothing to project: the core is the input, converted
+        return math.prod(shape) * itemsize + _fixed_overhead(shape)
+    chunk = max(math.prod(p.y_shape(n, c)) for n in p.order for c in p.chunks)
+    big = math.prod(p.big_shape())
+    # slabs: the converted one, two ping-pong projections, and the copies of a projection
+    # whose trailing extent is short (see _contract)
+    return int((max(chunk, big) + 5 * p.slab_values()) * itemsize) + _fixed_overhead(shape)
 
 
 def _streams(shape: Sequence[int], ranks: Sequence[int], iters: int, itemsize: int) -> bool:
     return _plan_sequential(shape, ranks, iters, itemsize) > STREAM_ABOVE_BYTES
 
 
-def _slab_blocks(shape: Sequence[int], axis: int) -> list[tuple[int, int]]:
-    """Index ranges along ``axis`` whose slabs hold about ``4 * BLOCK_VALUES`` values."""
-    slab = max(1, math.prod(shape) // shape[axis])
-    step = max(1, 4 * BLOCK_VALUES // slab)
-    return [(i, min(shape[axis], i + step)) for i in range(0, shape[axis], step)]
+def _slabs(a: np.ndarray, p: _StreamPlan, n: int, chunk: slice, kn: int):
+    """``(n0, n1, view)``: the slabs of ``chunk`` of ``a`` along mode ``n``, ``kn`` thick."""
+    for n0 in range(0, p.shape[n], kn):
+        n1 = min(p.shape[n], n0 + kn)
+        idx: list[slice] = [slice(None)] * len(p.shape)
+        if p.split is not None:
+            idx[p.split] = chunk
+        idx[n] = slice(n0, n1)
+        yield n0, n1, a[tuple(idx)]
 
 
-def _project_block(blk: np.ndarray, factors: Sequence[np.ndarray | None], modes: Sequence[int],
-                   work: np.dtype) -> np.ndarray:
-    for m in modes:
+def _chain(src: np.ndarray, perm: Sequence[int], projected: Sequence[int],
+           factors: Sequence[np.ndarray | None], bufs: _Buffers,
+           out: np.ndarray | None = None) -> np.ndarray:
+    """Convert ``src`` with its axes permuted, then project it on ``factors[m]`` for ``projected``."""
+    x = bufs.get(0, tuple(src.shape[m] for m in perm))
+    np.copyto(x, src.transpose(perm), casting="unsafe")
+    if not projected:
+        if out is None:
+            return x
+        np.copyto(out, x)
+        return out
+    pos = {m: k for k, m in enumerate(perm)}
+    for j, m in enumerate(projected):
         u = factors[m]
         assert u is not None
-        blk = _ttm(blk, m, u, work, None, "")
-    return blk
+        shape = x.shape[:pos[m]] + (u.shape[1],) + x.shape[pos[m] + 1:]
+        dst = out if j == len(projected) - 1 and out is not None else bufs.get(1 + j % 2, shape)
+        x = _contract(x, pos[m], u, dst)
+    return x
 
 
-def _project_all_but(a: np.ndarray, keep: int, factors: Sequence[np.ndarray | None],
-                     order: Sequence[int], work: np.dtype, progress: ProgressCallback | None,
-                     what: str) -> np.ndarray:
-    """``a`` projected on every factor but mode ``keep``'s, streamed over slabs of ``keep``."""
-    shape = a.shape
-    modes = [m for m in order if m != keep and factors[m] is not None]
-    out_shape = tuple(shape[m] if m == keep or factors[m] is None else factors[m].shape[1]
-                      for m in range(len(shape)))
-    out = np.empty(out_shape, dtype=work)
-    blocks = _slab_blocks(shape, keep)
-    for k, (i0, i1) in enumerate(blocks):
-        sl = (slice(None),) * keep + (slice(i0, i1),)
-        src = a[sl]
-        blk = np.empty(src.shape, dtype=work)
-        np.copyto(blk, src, casting="unsafe")
-        out[sl] = _project_block(blk, factors, modes, work)
-        del blk
-        report(progress, (k + 1) / len(blocks), what)
-    return out
+def _gram_of_rows(g: np.ndarray, y: np.ndarray) -> None:
+    """``g += y @ y.T`` for ``y`` (``n x rest``), column block by block (float32 products)."""
+    step = max(1, 4 * BLOCK_VALUES // y.shape[0])
+    for j in range(0, y.shape[1], step):
+        b = y[:, j:j + step]
+        g += b @ b.T
 
 
-def _core_streamed(a: np.ndarray, factors: Sequence[np.ndarray | None], order: Sequence[int],
-                   work: np.dtype, progress: ProgressCallback | None) -> np.ndarray:
-    """The core ``a x_1 U_1^T ... x_N U_N^T``, streamed over slabs of mode 0 (accumulated)."""
-    shape = a.shape
-    ranks = [shape[m] if f is None else f.shape[1] for m, f in enumerate(factors)]
-    modes = [m for m in order if m != 0 and factors[m] is not None]
-    u0 = factors[0]
-    core = np.zeros(ranks, dtype=work)
-    c2 = core.reshape(ranks[0], -1)
-    blocks = _slab_blocks(shape, 0)
-    for k, (i0, i1) in enumerate(blocks):
-        blk = np.empty(a[i0:i1].shape, dtype=work)
-        np.copyto(blk, a[i0:i1], casting="unsafe")
-        blk = _project_block(blk, factors, modes, work).reshape(i1 - i0, -1)
-        if u0 is None:
-            c2[i0:i1] = blk
-        else:  # c2 += U0[i0:i1]^T blk, in row chunks so the product's temporary stays small
-            ut = np.ascontiguousarray(u0[i0:i1].T, dtype=work)
-            step = max(1, 4 * BLOCK_VALUES // max(1, blk.shape[1]))
-            for j0 in range(0, ranks[0], step):
-                c2[j0:j0 + step] += ut[j0:j0 + step] @ blk
-        del blk
-        report(progress, (k + 1) / len(blocks), "projecting the core")
-    return core
+def _gram_of_columns(g: np.ndarray, y: np.ndarray, progress: ProgressCallback | None,
+                     what: str) -> None:
+    """``g += y.T @ y`` for ``y`` (``rest x n``), row block by row block."""
+    step = max(1, 4 * BLOCK_VALUES // y.shape[1])
+    for k, r0 in enumerate(range(0, y.shape[0], step)):
+        b = y[r0:r0 + step]
+        g += b.T @ b
+        report(progress, (r0 + b.shape[0]) / y.shape[0], what)
+
+
+class _Streamer:
+    """The streamed passes over the input ``a`` for the plan ``p``."""
+
+    def __init__(self, a: np.ndarray, p: _StreamPlan, work: np.dtype) -> None:
+        self.a, self.p, self.work = a, p, work
+        self.bufs = _Buffers(work)
+        self._y: np.ndarray | None = None  # the chunk projection, reused by every mode
+
+    def release(self) -> None:
+        """Free the chunk projection (before the last mode's full one is allocated)."""
+        self._y = None
+
+    def mode_gram(self, n: int, factors: Sequence[np.ndarray | None],
+                  progress: ProgressCallback | None, what: str) -> np.ndarray:
+        """Gram of the input projected on every factor but mode ``n``'s, chunk by chunk."""
+        p = self.p
+        perm, projected = p.mode_chain(n)
+        g = np.zeros((p.shape[n], p.shape[n]))
+        plans = [(c, p.thickness(n, c)) for c in p.chunks]
+        total = sum(-(-p.shape[n] // kn) for _, kn in plans)
+        done = 0
+        if self._y is None:  # sized for every mode, so it is allocated once
+            size = max(math.prod(p.y_shape(m, c)) for m in p.order for c in p.chunks)
+            self._y = np.empty(size, dtype=self.work)
+        for chunk, kn in plans:
+            shape = p.y_shape(n, chunk)
+            y = _view(self._y[:math.prod(shape)], shape)
+            for n0, n1, src in _slabs(self.a, p, n, chunk, kn):
+                _chain(src, perm, projected, factors, self.bufs, out=y[n0:n1])
+                done += 1
+                report(progress, 0.95 * done / total, what)
+            _gram_of_rows(g, _view(y, (shape[0], -1)))
+        report(progress, 1.0, what)
+        return g
+
+    def last_projection(self, factors: Sequence[np.ndarray | None],
+                        progress: ProgressCallback | None, what: str) -> np.ndarray:
+        """The input projected on every factor but the last mode's, stored ``rest x I_n``."""
+        p = self.p
+        n = p.last
+        assert n is not None
+        perm, projected = p.last_chain()
+        self.release()
+        big = np.empty(p.big_shape(), dtype=self.work)
+        axes = [m for m in range(len(p.shape)) if m != n]
+        plans = [(c, p.thickness(n, c, 2 * _slab_values())) for c in p.chunks]
+        total = sum(-(-p.shape[n] // kn) for _, kn in plans)
+        done = 0
+        for chunk, kn in plans:
+            idx: list[slice] = [slice(None)] * len(axes)
+            if p.split is not None:
+                idx[axes.index(p.split)] = chunk
+            for n0, n1, src in _slabs(self.a, p, n, chunk, kn):
+                y = _chain(src, perm, projected, factors, self.bufs)
+                big[tuple(idx) + (slice(n0, n1),)] = y.swapaxes(-1, -2)
+                done += 1
+                report(progress, done / total, what)
+        return big
+
+    def core_in_place(self, big: np.ndarray, u: np.ndarray,
+                      progress: ProgressCallback | None) -> tuple[np.ndarray, float]:
+        """``big`` (``rest x I_n``) times ``u`` (``I_n x R_n``), overwriting ``big``.
+
+        Row block ``k`` of the product goes where rows of ``big`` already used
+        lay (``R_n <= I_n``), so the buffer only shrinks (``ndarray.resize``).
+        Returns the core (axes in the input's order) and ``||core||^2`` (float64).
+        """
+        p = self.p
+        n = p.last
+        assert n is not None
+        i_n, r_n = u.shape
+        shape = big.shape[:-1] + (r_n,)
+        rows = big.size // i_n
+        flat = big.reshape(-1)
+        step = max(1, 4 * BLOCK_VALUES // i_n)
+        for r0 in range(0, rows, step):
+            r1 = min(rows, r0 + step)
+            blk = _view(flat[r0 * i_n:r1 * i_n], (r1 - r0, i_n)) @ u
+            flat[r0 * r_n:r1 * r_n] = blk.reshape(-1)
+            report(progress, r1 / rows, "computing the core")
+        del flat
+        big.resize((rows * r_n,), refcheck=False)  # realloc: shrinks in place
+        core = big.reshape(shape)
+        return np.moveaxis(core, -1, n), _sq_norm(core)
 
 
 def _tucker_streamed(a: np.ndarray, ranks: tuple[int, ...], iters: int,
                      progress: ProgressCallback | None, tol: float | None, work: np.dtype,
                      norm2: float, w_norm: float) -> Tucker:
-    """HOSVD + HOOI where every pass reads the input in slabs and stores only small results.
+    """HOSVD + HOOI where every pass reads the input in slabs and stores one projection.
 
     HOSVD: one Gram of the input per mode. HOOI, mode ``n``: the input
-    projected on all other factors, slab by slab along ``n`` (so each slab
-    yields whole mode-``n`` fibres), its Gram and leading eigenvectors. The
-    error after an iteration is ``||A||^2 - sum`` of the last Gram's top
-    eigenvalues (``= ||core||^2`` for those factors, up to the Gram's float32
-    block products); the best factors
-    seen are kept and the final core - one more streamed pass - gives the
-    reported error, measured from the core itself.
+    projected on all other factors (chunk by chunk along the full-rank mode,
+    see :class:`_StreamPlan`), its Gram and leading eigenvectors. The error
+    after an iteration is ``||A||^2 - sum`` of the last Gram's top eigenvalues
+    (``= ||core||^2`` for those factors, up to the Gram's float32 block
+    products); the best factors seen are kept. The core comes from the last
+    mode's projection of the last sweep (no extra pass) and gives the reported
+    error, measured from the core itself in float64.
     """
     shape = a.shape
-    order = _reduction_order(shape, ranks)
-    n_pass = len(order) * (1 + iters) + 1
+    p = _StreamPlan(shape, ranks)
+    order = p.order
+    if not order:  # every rank is full: the core is the input
+        core = np.empty(shape, dtype=work)
+        np.copyto(core, a, casting="unsafe")
+        eye = [np.eye(s, dtype=work) for s in shape]
+        return Tucker(core, eye, error=0.0, errors_per_iteration=[0.0], norm=math.sqrt(norm2))
+    n_pass = len(order) * (1 + iters) + 1  # the last one: the core
     w_pass = (1.0 - w_norm) / n_pass
     done = [0]
 
@@ -614,40 +823,53 @@ def _tucker_streamed(a: np.ndarray, ranks: tuple[int, ...], iters: int,
         done[0] += 1
         return scaled(progress, lo, lo + w_pass)
 
+    def as_work(u: np.ndarray) -> np.ndarray:
+        return np.ascontiguousarray(u, dtype=work)
+
+    st = _Streamer(a, p, work)
     factors: list[np.ndarray | None] = [None] * len(shape)
     for n in order:
         g = _gram(a, n, work, next_pass(), f"HOSVD: Gram of mode {n}")
-        factors[n], _ = _leading(g, ranks[n])
+        factors[n] = as_work(_leading(g, ranks[n])[0])
     errors: list[float] = []
     best = list(factors)
-    current = list(factors)
-    for it in range(iters if order else 0):
+    big = None
+    for it in range(iters):
         lam = np.zeros(1)
         for n in order:
             sub = next_pass()
-            y = _project_all_but(a, n, current, order, work, scaled(sub, 0.0, 0.9),
-                                 f"HOOI {it + 1}: projecting all modes but {n}")
-            # blocks' products in the work dtype, summed in float64: the traces below give
-            # the errors per iteration to ~1e-6 of ||A||^2 in float32 (the final error is
-            # measured from the core itself); float64 products doubled this pass's time
-            g = _gram(y, n, work, scaled(sub, 0.9, 1.0), f"HOOI {it + 1}: Gram of mode {n}")
-            del y
+            what = f"HOOI {it + 1}: Gram of all modes but {n}"
+            if n == p.last and it == iters - 1:  # stored: it becomes the core
+                big = st.last_projection(factors, scaled(sub, 0.0, 0.8), what)
+                g = np.zeros((shape[n], shape[n]))
+                _gram_of_columns(g, _view(big, (-1, shape[n])), scaled(sub, 0.8, 1.0), what)
+            else:
+                g = st.mode_gram(n, factors, sub, what)
             if not errors:  # the HOSVD error, from the first Gram with the HOSVD factors
-                u = current[n]
-                assert u is not None
+                u = factors[n].astype(np.float64)
                 kept0 = float(np.einsum("ij,ij->", u, g @ u))
                 errors.append(math.sqrt(max(0.0, norm2 - kept0) / norm2))
-            current[n], lam = _leading(g, ranks[n])
-        err = math.sqrt(max(0.0, norm2 - float(np.sum(lam[:ranks[order[-1]]]))) / norm2)
+            u_n, lam = _leading(g, ranks[n])
+            factors[n] = as_work(u_n)
+        err = math.sqrt(max(0.0, norm2 - float(np.sum(lam[:ranks[p.last]]))) / norm2)
         if err <= errors[-1]:
-            best = list(current)
+            best = list(factors)
         errors.append(min(err, errors[-1]))
         if tol is not None and errors[-2] - errors[-1] < tol:
             break
-    while done[0] < n_pass - 1:  # passes skipped by tol: keep the progress monotone
-        done[0] += 1
-    core = _core_streamed(a, best, order, work, next_pass())
-    error = _rel_error(norm2, core)
+    if big is not None and all(b is f for b, f in zip(best, factors, strict=True)):
+        u_last = factors[p.last]
+        assert u_last is not None
+        core, core2 = st.core_in_place(big, u_last, next_pass())
+    else:  # iters == 0, stopped by tol, or the last sweep was not the best: one more pass
+        del big
+        sub = scaled(progress, w_norm + w_pass * done[0], 1.0)
+        big = st.last_projection(best, scaled(sub, 0.0, 0.9), "projecting for the core")
+        u_last = best[p.last]
+        assert u_last is not None
+        core, core2 = st.core_in_place(big, u_last, scaled(sub, 0.9, 1.0))
+    del big
+    error = math.sqrt(max(0.0, norm2 - core2) / norm2)
     if not errors:
         errors = [error]
     log.debug("streamed Tucker: errors per iteration %s, core error %.6g", errors, error)
