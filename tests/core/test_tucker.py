@@ -465,3 +465,74 @@ def test_streamed_path_with_tol_and_all_full_ranks(btf_like, streamed):
     assert len(t.errors_per_iteration) < 21
     full = ttcore.tucker(btf_like, ranks=btf_like.shape, iters=2)
     assert full.error == pytest.approx(0.0, abs=1e-3)
+
+
+@pytest.mark.parametrize("shape,axis,r", [((7, 5, 6), 0, 3), ((7, 5, 6), 2, 4), ((4, 9, 40), 1, 5),
+                                          ((4, 9, 6), 1, 5), ((1, 6, 1), 1, 2)])
+def test_projection_steps_match_tensordot(rng, shape, axis, r):
+    # every BLAS form of one projection step: last axis, first axis, stacked middle, and a
+    # middle axis with a short trailing extent (moved last first)
+    x = rng.standard_normal(shape).astype(np.float32)
+    u = np.linalg.qr(rng.standard_normal((shape[axis], r)))[0].astype(np.float32)
+    out = np.empty(shape[:axis] + (r,) + shape[axis + 1:], np.float32)
+    tk._contract(x, axis, u, out)
+    ref = np.moveaxis(np.tensordot(x.astype(np.float64), u, axes=([axis], [0])), -1, axis)
+    assert np.abs(out - ref).max() <= 1e-5 * np.abs(ref).max()
+
+
+@pytest.mark.parametrize("shape,ranks", [
+    ((10, 9, 7, 8, 6), (5, 4, 7, 3, 3)),   # the full-rank mode (7) cut in chunks of 3, 3, 1
+    ((9, 8, 7, 6), (4, 4, 3, 3)),          # no full-rank mode: one chunk
+    ((9, 3, 8), (4, 3, 3)),                # the full-rank mode in the middle, last mode 2
+    ((12, 5), (4, 5)),                     # one mode with a factor
+])
+@pytest.mark.parametrize("iters", [0, 2])
+def test_streamed_layouts_agree_with_dense_reference(rng, streamed, shape, ranks, iters):
+    a = low_rank(rng, shape, tuple(max(1, r - 1) for r in ranks), noise=0.3).astype(np.float32)
+    st = ttcore.tucker(a, ranks=ranks, iters=iters)
+    ref = a.astype(np.float64)
+    assert st.ranks == ranks
+    assert st.error == pytest.approx(rel(dense(st), ref), rel=1e-4, abs=1e-6)
+    assert st.core.shape == ranks
+    for f in st.factors:
+        np.testing.assert_allclose(f.T.astype(np.float64) @ f, np.eye(f.shape[1]), atol=1e-5)
+    # the same job in float64 on the in-memory path: HOOI from HOSVD or ST-HOSVD ends alike
+    seq = ttcore.tucker(ref, ranks=ranks, iters=max(iters, 8))
+    assert st.error >= seq.error * (1 - 1e-4) - 1e-6
+    if iters:
+        assert st.error <= seq.error * 1.02 + 1e-6
+
+
+def test_streamed_core_is_made_in_place_or_by_one_more_pass(btf_like, streamed, monkeypatch):
+    # the last sweep's projection becomes the core (also when tol stops early); iters=0, or a
+    # last sweep worse than the best one, takes one more pass - all give the dense error
+    ref = btf_like.astype(np.float64)
+    ranks = (6, 5, 3, 4, 4)
+
+    def run(**kwargs):
+        msgs = []
+        t = ttcore.tucker(btf_like, ranks=ranks, progress=lambda f, m: msgs.append(m), **kwargs)
+        assert t.error == pytest.approx(rel(dense(t), ref), rel=1e-4)
+        return t, any("projecting for the core" in m for m in msgs)
+
+    assert run(iters=2)[1] is False
+    t, extra = run(iters=5, tol=1.0)  # stops after one iteration
+    assert len(t.errors_per_iteration) == 2 and extra is False
+    assert run(iters=0)[1] is True
+    good = run(iters=2)[0]
+
+    calls = [0]
+    real = tk._leading
+
+    def worse_in_the_last_sweep(g, rank):  # 4 HOSVD + 4 + 4 calls: spoil the last sweep
+        calls[0] += 1
+        u, lam = real(g, rank)
+        if calls[0] > 8:
+            u = np.ascontiguousarray(np.linalg.eigh(g)[1][:, :rank])  # the weakest directions
+        return u, lam
+
+    monkeypatch.setattr(tk, "_leading", worse_in_the_last_sweep)
+    t, extra = run(iters=2)
+    assert extra is True
+    assert t.errors_per_iteration[-1] == t.errors_per_iteration[-2]
+    assert t.error == pytest.approx(good.errors_per_iteration[1], rel=1e-3)

@@ -610,6 +610,27 @@ class _StreamPlan:
         # the last axis first (a tall GEMM), then right to left (the first axis is a wide GEMM)
         return perm, sorted(contracted, key=lambda m: -perm.index(m))
 
+    @property
+    def pair(self) -> bool:
+        """Whether the last two modes with a factor are the last two axes (a BTF's v, l).
+
+        Then one projection ``T`` of the input on every *other* factor serves both
+        their updates and the core: each ``(..., I_p, I_q)`` matrix of ``T`` is
+        projected on its own, so the core is made in place, row block by block.
+        """
+        nd = len(self.shape)
+        return len(self.order) >= 2 and self.order[-2:] == [nd - 2, nd - 1]
+
+    def pair_shape(self) -> tuple[int, ...]:
+        nd = len(self.shape)
+        return tuple(self.extent(m, slice(None)) if m < nd - 2 else self.shape[m]
+                     for m in range(nd))
+
+    def pair_chain(self) -> tuple[list[int], list[int]]:
+        """Slabs along the first mode of the pair, axes unpermuted, projected cheapest first."""
+        return (list(range(len(self.shape))),
+                sorted(self.order[:-2], key=lambda m: (self.ranks[m], -m)))
+
     def y_shape(self, n: int, chunk: slice) -> tuple[int, ...]:
         perm, _ = self.mode_chain(n)
         return (self.shape[n],) + tuple(self.extent(m, chunk) for m in perm[1:])
@@ -645,8 +666,9 @@ def _plan_streamed(shape: Sequence[int], ranks: Sequence[int], itemsize: int = 4
     p = _StreamPlan(shape, ranks)
     if p.last is None:  # nothing to project: the core is the input, converted
         return math.prod(shape) * itemsize + _fixed_overhead(shape)
-    chunk = max(math.prod(p.y_shape(n, c)) for n in p.order for c in p.chunks)
-    big = math.prod(p.big_shape())
+    modes = p.order[:-2] if p.pair else p.order
+    chunk = max([math.prod(p.y_shape(n, c)) for n in modes for c in p.chunks] + [0])
+    big = math.prod(p.pair_shape() if p.pair else p.big_shape())
     # slabs: the converted one, two ping-pong projections, and the copies of a projection
     # whose trailing extent is short (see _contract)
     return int((max(chunk, big) + 5 * p.slab_values()) * itemsize) + _fixed_overhead(shape)
@@ -715,8 +737,9 @@ class _Streamer:
         self._y: np.ndarray | None = None  # the chunk projection, reused by every mode
 
     def release(self) -> None:
-        """Free the chunk projection (before the last mode's full one is allocated)."""
+        """Free the chunk projection and slab buffers (before a full projection is allocated)."""
         self._y = None
+        self.bufs = _Buffers(self.work)
 
     def mode_gram(self, n: int, factors: Sequence[np.ndarray | None],
                   progress: ProgressCallback | None, what: str) -> np.ndarray:
@@ -765,6 +788,74 @@ class _Streamer:
                 report(progress, done / total, what)
         return big
 
+    def pair_projection(self, factors: Sequence[np.ndarray | None],
+                        progress: ProgressCallback | None, what: str) -> np.ndarray:
+        """``T``: the input projected on every factor but the last two modes' (see ``pair``)."""
+        p = self.p
+        n = len(p.shape) - 2
+        perm, projected = p.pair_chain()
+        self.release()
+        t = np.empty(p.pair_shape(), dtype=self.work)
+        # thin slabs (a quarter of the usual): T is the peak of the job
+        plans = [(c, p.thickness(n, c, _slab_values() // 4)) for c in p.chunks]
+        total = sum(-(-p.shape[n] // kn) for _, kn in plans)
+        done = 0
+        for chunk, kn in plans:
+            for n0, n1, src in _slabs(self.a, p, n, chunk, kn):
+                idx: list[slice] = [slice(None)] * len(p.shape)
+                if p.split is not None:
+                    idx[p.split] = chunk
+                idx[n] = slice(n0, n1)
+                t[tuple(idx)] = _chain(src, perm, projected, factors, self.bufs)
+                done += 1
+                report(progress, done / total, what)
+        return t
+
+    def _pair_rows(self, t: np.ndarray):
+        """``(r0, r1, block)``: ``t`` as ``rows x I_p x I_q`` in blocks of rows."""
+        i_p, i_q = t.shape[-2:]
+        t3 = _view(t, (-1, i_p, i_q))
+        step = max(1, BLOCK_VALUES // (i_p * i_q))  # small: T is the peak of the job
+        for r0 in range(0, t3.shape[0], step):
+            yield r0, min(t3.shape[0], r0 + step), t3[r0:r0 + step]
+
+    def pair_gram(self, t: np.ndarray, which: int, u: np.ndarray,
+                  progress: ProgressCallback | None, what: str) -> np.ndarray:
+        """Gram of mode ``p`` (``which=0``, each matrix times ``u`` = ``U_q``) or ``q``
+        (``which=1``, ``U_p^T`` times each matrix) of ``T``."""
+        i = t.shape[-2 + which]
+        g = np.zeros((i, i))
+        rows = math.prod(t.shape[:-2])
+        for r0, r1, blk in self._pair_rows(t):
+            k = r1 - r0
+            # (M U_q)^T = U_q^T M^T (k, R_q, I_p), or U_p^T M (k, R_p, I_q): the mode of the
+            # Gram comes last, so the stacked result is one tall matrix and its Gram a syrk
+            w = np.matmul(u.T, blk.transpose(0, 2, 1) if which == 0 else blk)
+            wr = _view(w, (-1, i))
+            g += wr.T @ wr
+            report(progress, r1 / rows, what)
+        return g
+
+    def pair_core_in_place(self, t: np.ndarray, u_p: np.ndarray, u_q: np.ndarray,
+                           progress: ProgressCallback | None) -> tuple[np.ndarray, float]:
+        """``U_p^T M U_q`` for every matrix ``M`` of ``T``, overwriting ``T``; the core.
+
+        Block ``k``'s result goes where ``T``'s rows already used lay
+        (``R_p R_q <= I_p I_q``), so the buffer only shrinks (``ndarray.resize``).
+        """
+        r_p, r_q = u_p.shape[1], u_q.shape[1]
+        shape = t.shape[:-2] + (r_p, r_q)
+        rows = math.prod(t.shape[:-2])
+        flat = _view(t, (-1,))
+        for r0, r1, blk in self._pair_rows(t):
+            out = np.matmul(np.matmul(u_p.T, blk), u_q)
+            flat[r0 * r_p * r_q:r1 * r_p * r_q] = out.reshape(-1)
+            report(progress, r1 / rows, "computing the core")
+        del flat, blk
+        t.resize((rows * r_p * r_q,), refcheck=False)  # realloc: shrinks in place
+        core = t.reshape(shape)
+        return core, _sq_norm(core)
+
     def core_in_place(self, big: np.ndarray, u: np.ndarray,
                       progress: ProgressCallback | None) -> tuple[np.ndarray, float]:
         """``big`` (``rest x I_n``) times ``u`` (``I_n x R_n``), overwriting ``big``.
@@ -799,12 +890,14 @@ def _tucker_streamed(a: np.ndarray, ranks: tuple[int, ...], iters: int,
 
     HOSVD: one Gram of the input per mode. HOOI, mode ``n``: the input
     projected on all other factors (chunk by chunk along the full-rank mode,
-    see :class:`_StreamPlan`), its Gram and leading eigenvectors. The error
-    after an iteration is ``||A||^2 - sum`` of the last Gram's top eigenvalues
+    see :class:`_StreamPlan`), its Gram and leading eigenvectors. When the last
+    two modes are the last two axes (``pair``), one projection ``T`` on the
+    other factors serves both their updates and the core. The error after an
+    iteration is ``||A||^2 - sum`` of the last Gram's top eigenvalues
     (``= ||core||^2`` for those factors, up to the Gram's float32 block
     products); the best factors seen are kept. The core comes from the last
-    mode's projection of the last sweep (no extra pass) and gives the reported
-    error, measured from the core itself in float64.
+    projection of the last sweep (no extra pass unless the last sweep was not
+    the best) and gives the reported error, measured from the core in float64.
     """
     shape = a.shape
     p = _StreamPlan(shape, ranks)
@@ -818,57 +911,82 @@ def _tucker_streamed(a: np.ndarray, ranks: tuple[int, ...], iters: int,
     w_pass = (1.0 - w_norm) / n_pass
     done = [0]
 
-    def next_pass() -> ProgressCallback | None:
+    def next_pass(k: int = 1) -> ProgressCallback | None:
         lo = w_norm + w_pass * done[0]
-        done[0] += 1
-        return scaled(progress, lo, lo + w_pass)
-
-    def as_work(u: np.ndarray) -> np.ndarray:
-        return np.ascontiguousarray(u, dtype=work)
+        done[0] += k
+        return scaled(progress, lo, w_norm + w_pass * done[0])
 
     st = _Streamer(a, p, work)
     factors: list[np.ndarray | None] = [None] * len(shape)
     for n in order:
         g = _gram(a, n, work, next_pass(), f"HOSVD: Gram of mode {n}")
-        factors[n] = as_work(_leading(g, ranks[n])[0])
+        factors[n] = np.ascontiguousarray(_leading(g, ranks[n])[0], dtype=work)
     errors: list[float] = []
+    lam = np.zeros(1)
+
+    def update(n: int, g: np.ndarray) -> None:
+        nonlocal lam
+        if not errors:  # the HOSVD error, from the first Gram with the HOSVD factors
+            u = np.asarray(factors[n], dtype=np.float64)
+            errors.append(math.sqrt(max(0.0, norm2 - float(np.einsum("ij,ij->", u, g @ u)))
+                                    / norm2))
+        u_n, lam = _leading(g, ranks[n])
+        factors[n] = np.ascontiguousarray(u_n, dtype=work)
+
     best = list(factors)
-    big = None
+    held = None  # the last sweep's stored projection (T, or the last mode's), for the core
     for it in range(iters):
-        lam = np.zeros(1)
-        for n in order:
-            sub = next_pass()
+        held = None
+        single = order[:-2] if p.pair else order
+        for n in single:
             what = f"HOOI {it + 1}: Gram of all modes but {n}"
             if n == p.last and it == iters - 1:  # stored: it becomes the core
-                big = st.last_projection(factors, scaled(sub, 0.0, 0.8), what)
+                sub = next_pass()
+                held = st.last_projection(factors, scaled(sub, 0.0, 0.8), what)
                 g = np.zeros((shape[n], shape[n]))
-                _gram_of_columns(g, _view(big, (-1, shape[n])), scaled(sub, 0.8, 1.0), what)
+                _gram_of_columns(g, _view(held, (-1, shape[n])), scaled(sub, 0.8, 1.0), what)
             else:
-                g = st.mode_gram(n, factors, sub, what)
-            if not errors:  # the HOSVD error, from the first Gram with the HOSVD factors
-                u = factors[n].astype(np.float64)
-                kept0 = float(np.einsum("ij,ij->", u, g @ u))
-                errors.append(math.sqrt(max(0.0, norm2 - kept0) / norm2))
-            u_n, lam = _leading(g, ranks[n])
-            factors[n] = as_work(u_n)
+                g = st.mode_gram(n, factors, next_pass(), what)
+            update(n, g)
+        if p.pair:
+            n1, n2 = order[-2:]
+            sub = next_pass(2)
+            held = st.pair_projection(factors, scaled(sub, 0.0, 0.6),
+                                      f"HOOI {it + 1}: projecting all modes but {n1}, {n2}")
+            u2 = factors[n2]
+            assert u2 is not None
+            update(n1, st.pair_gram(held, 0, u2, scaled(sub, 0.6, 0.8),
+                                    f"HOOI {it + 1}: Gram of all modes but {n1}"))
+            u1 = factors[n1]
+            assert u1 is not None
+            update(n2, st.pair_gram(held, 1, u1, scaled(sub, 0.8, 1.0),
+                                    f"HOOI {it + 1}: Gram of all modes but {n2}"))
         err = math.sqrt(max(0.0, norm2 - float(np.sum(lam[:ranks[p.last]]))) / norm2)
         if err <= errors[-1]:
             best = list(factors)
         errors.append(min(err, errors[-1]))
         if tol is not None and errors[-2] - errors[-1] < tol:
             break
-    if big is not None and all(b is f for b, f in zip(best, factors, strict=True)):
-        u_last = factors[p.last]
-        assert u_last is not None
-        core, core2 = st.core_in_place(big, u_last, next_pass())
-    else:  # iters == 0, stopped by tol, or the last sweep was not the best: one more pass
-        del big
+    current = all(b is f for b, f in zip(best, factors, strict=True))
+    if held is None or not current:  # iters == 0, or the last sweep was not the best
+        held = None
         sub = scaled(progress, w_norm + w_pass * done[0], 1.0)
-        big = st.last_projection(best, scaled(sub, 0.0, 0.9), "projecting for the core")
+        if p.pair:
+            held = st.pair_projection(best, scaled(sub, 0.0, 0.9), "projecting for the core")
+        else:
+            held = st.last_projection(best, scaled(sub, 0.0, 0.9), "projecting for the core")
+        sub = scaled(sub, 0.9, 1.0)
+    else:
+        sub = scaled(progress, w_norm + w_pass * done[0], 1.0)
+    if p.pair:
+        u1, u2 = best[order[-2]], best[order[-1]]
+        assert u1 is not None and u2 is not None
+        core, core2 = st.pair_core_in_place(held, u1, u2, sub)
+    else:
         u_last = best[p.last]
         assert u_last is not None
-        core, core2 = st.core_in_place(big, u_last, scaled(sub, 0.9, 1.0))
-    del big
+        core, core2 = st.core_in_place(held, u_last, sub)
+    del held
     error = math.sqrt(max(0.0, norm2 - core2) / norm2)
     if not errors:
         errors = [error]
