@@ -20,6 +20,7 @@ Usage::
 
     PYTHONPATH=. python benchmarks/bench_full.py [--material corduroy] [--size 256]
         [--psnr 30] [--peer-size 128] [--skip-full] [--timeout 1800]
+        [--tucker-ranks 236,236,3,75,75] [--peer-tucker-ranks 118,118,3,75,75]
 """
 
 from __future__ import annotations
@@ -129,6 +130,7 @@ def run(job: str, args: argparse.Namespace, size: int, **extra: Any) -> dict[str
         if extra.get(key):
             cmd += [f"--{key.replace('_', '-')}", ",".join(map(str, extra[key]))]
     env = dict(os.environ, PYTHONPATH=ROOT + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    load0 = os.getloadavg()[0]
     t0 = time.perf_counter()
     try:
         proc = subprocess.run(cmd, capture_output=True, text=True, env=env,
@@ -141,6 +143,8 @@ def run(job: str, args: argparse.Namespace, size: int, **extra: Any) -> dict[str
         return {"job": job, "failed": tail}
     res = json.loads(proc.stdout.strip().splitlines()[-1])
     res["process_wall_s"] = wall
+    # 1-minute load average before and after (2 cores: above 2 the job shared the CPUs)
+    res["load"] = (round(load0, 2), round(os.getloadavg()[0], 2))
     return res
 
 
@@ -149,7 +153,8 @@ def _line(r: dict[str, Any]) -> str:
         return f"{r['job']:16s} FAILED: {r['failed']}"
     psnr = f"{r['psnr']:6.2f} dB" if "psnr" in r else "        "
     return (f"{r['job']:16s} {r['seconds']:8.1f} s  peak RSS {r['peak_rss_gib']:5.2f} GiB  "
-            f"error {r['error']:.5f} (eps {r['eps']:.5f})  {psnr}  ranks {r['ranks']}")
+            f"error {r['error']:.5f} (eps {r['eps']:.5f})  {psnr}  ranks {r['ranks']}  "
+            f"load {r['load'][0]:.1f} -> {r['load'][1]:.1f}")
 
 
 def main() -> int:
@@ -162,7 +167,10 @@ def main() -> int:
     p.add_argument("--timeout", type=float, default=3600)
     p.add_argument("--worker", help=argparse.SUPPRESS)
     p.add_argument("--tt-ranks", help=argparse.SUPPRESS)
-    p.add_argument("--tucker-ranks", help=argparse.SUPPRESS)
+    p.add_argument("--tucker-ranks", help="Tucker ranks at full size, e.g. 236,236,3,75,75 "
+                   "(default: paper_ranks for the target PSNR)")
+    p.add_argument("--peer-tucker-ranks", help="Tucker ranks at the peer size, e.g. "
+                   "118,118,3,75,75 (default: paper_ranks for the target PSNR)")
     args = p.parse_args()
 
     def ints(s: str | None) -> list[int] | None:
@@ -179,6 +187,8 @@ def main() -> int:
     print(f"# bench_full: {platform.node()} {platform.machine()}, {os.cpu_count()} cores, "
           f"Python {platform.python_version()}, numpy {np.__version__}, scipy {scipy.__version__}")
     print(f"# command: {' '.join(sys.argv)}")
+    print(f"# {time.strftime('%H:%M:%S')} load {' '.join(f'{x:.2f}' for x in os.getloadavg())}, "
+          f"OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS', 'unset')}")
     if not args.skip_full:
         # generate (or map from the cache) once before timing anything
         t0 = time.perf_counter()
@@ -188,7 +198,7 @@ def main() -> int:
         print(f"## full size {args.size} x {args.size} x 3 x 81 x 81, target {args.psnr} dB")
         f32 = args.size * args.size * 3 * 81 * 81 * 4 / 2**30
         for job in ("tt", "tucker"):
-            r = run(job, args, args.size)
+            r = run(job, args, args.size, tucker_ranks=ints(args.tucker_ranks))
             print(_line(r), flush=True)
             if "failed" not in r:
                 ok_t = r["seconds"] < 180
@@ -203,7 +213,7 @@ def main() -> int:
         _material(args.material, s)
         print(f"## peers at {s} x {s} x 3 x 81 x 81, target {args.psnr} dB (same run)")
         tt = run("tt", args, s)
-        tk = run("tucker", args, s)
+        tk = run("tucker", args, s, tucker_ranks=ints(args.peer_tucker_ranks))
         print(_line(tt))
         print(_line(tk), flush=True)
         peers = (("TT-SVD", "tensor_train", "tensorly-tt", tt, "tt_ranks"),

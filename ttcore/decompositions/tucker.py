@@ -37,11 +37,17 @@ How it is computed (built for the full-size 1.29e9-value uint8 BTF on 2 cores):
   within a fraction of a second even inside a full-size pass; messages end
   with an ETA.
 - Large fixed-rank jobs (planned above :data:`STREAM_ABOVE_BYTES`) run
-  *streamed* instead: HOSVD from one Gram of the input per mode, and each HOOI
-  mode update projects the input on all other factors slab by slab along that
-  mode, so nothing of the input's size is stored (at near-full ranks every
-  sequential intermediate is ~0.9 of a float32 copy). Peak: the largest
-  all-but-one projection (about the core times ``I_n / R_n``).
+  *streamed* instead (:func:`_tucker_streamed`, layouts in :class:`_StreamPlan`):
+  HOSVD from one Gram of the input per mode; each HOOI mode update projects the
+  input on all other factors slab by slab, chunk by chunk along the full-rank
+  colour mode (whose chunks are independent), each projection step one BLAS
+  call, and accumulates the Gram; the last two modes (a BTF's v, l) share one
+  projection ``T`` on the other factors, and the core is made from ``T`` in
+  place (no extra pass, no second array of the core's size). Peak: ``T`` (about
+  the core times ``I_v I_l / (R_v R_l)``) plus a few 16 MB slabs.
+- Every product goes through numpy's BLAS (Grams as ``m @ m.T``, a syrk): on a
+  loaded 2-core machine a second OpenBLAS thread pool (scipy's) made the Grams
+  many times slower.
 """
 
 from __future__ import annotations
@@ -601,7 +607,8 @@ class _StreamPlan:
         return perm, by_cost
 
     def last_chain(self) -> tuple[list[int], list[int]]:
-        """``(perm, projected)`` for the last mode: ``perm`` ends ``(n, r)``, ``r`` the last other axis."""
+        """``(perm, projected)`` for the last mode: ``perm`` ends ``(n, r)``, ``r`` the last
+        other axis."""
         n = self.last
         assert n is not None
         others = [m for m in range(len(self.shape)) if m != n]
@@ -692,7 +699,8 @@ def _slabs(a: np.ndarray, p: _StreamPlan, n: int, chunk: slice, kn: int):
 def _chain(src: np.ndarray, perm: Sequence[int], projected: Sequence[int],
            factors: Sequence[np.ndarray | None], bufs: _Buffers,
            out: np.ndarray | None = None) -> np.ndarray:
-    """Convert ``src`` with its axes permuted, then project it on ``factors[m]`` for ``projected``."""
+    """Convert ``src`` with its axes permuted, then project it on ``factors[m]``, ``m`` in
+    ``projected``."""
     x = bufs.get(0, tuple(src.shape[m] for m in perm))
     np.copyto(x, src.transpose(perm), casting="unsafe")
     if not projected:
@@ -722,7 +730,7 @@ def _gram_of_columns(g: np.ndarray, y: np.ndarray, progress: ProgressCallback | 
                      what: str) -> None:
     """``g += y.T @ y`` for ``y`` (``rest x n``), row block by row block."""
     step = max(1, 4 * BLOCK_VALUES // y.shape[1])
-    for k, r0 in enumerate(range(0, y.shape[0], step)):
+    for r0 in range(0, y.shape[0], step):
         b = y[r0:r0 + step]
         g += b.T @ b
         report(progress, (r0 + b.shape[0]) / y.shape[0], what)
@@ -826,8 +834,7 @@ class _Streamer:
         i = t.shape[-2 + which]
         g = np.zeros((i, i))
         rows = math.prod(t.shape[:-2])
-        for r0, r1, blk in self._pair_rows(t):
-            k = r1 - r0
+        for _, r1, blk in self._pair_rows(t):
             # (M U_q)^T = U_q^T M^T (k, R_q, I_p), or U_p^T M (k, R_p, I_q): the mode of the
             # Gram comes last, so the stacked result is one tall matrix and its Gram a syrk
             w = np.matmul(u.T, blk.transpose(0, 2, 1) if which == 0 else blk)
