@@ -515,6 +515,13 @@ def _tucker(a: np.ndarray, fixed: tuple[int, ...] | None, eps: float | None, ite
 STREAM_ABOVE_BYTES = 1 << 30
 
 
+#: Squared relative error the streamed path's Gram traces may be off by (float32 block
+#: products summed in float64). At convergence a sweep can look worse by this much; its
+#: factors are then kept all the same (the core of the previous sweep's factors would
+#: cost one more pass) - the reported error is measured from the core in any case.
+TRACE_NOISE = 1e-6
+
+
 def _slab_values() -> int:
     """Input values converted and projected at a time by the streamed passes (64 MB of float32)."""
     return 4 * BLOCK_VALUES
@@ -1040,7 +1047,7 @@ def _tucker_streamed(a: np.ndarray, ranks: tuple[int, ...], iters: int,
             update(n2, st.pair_gram(held, 1, u1, scaled(sub, 0.8, 1.0),
                                     f"HOOI {it + 1}: Gram of all modes but {n2}"))
         err = math.sqrt(max(0.0, norm2 - float(np.sum(lam[:ranks[p.last]]))) / norm2)
-        if err <= errors[-1]:
+        if err * err <= errors[-1] ** 2 + TRACE_NOISE:  # not worse beyond the traces' noise
             best = list(factors)
         errors.append(min(err, errors[-1]))
         if tol is not None and errors[-2] - errors[-1] < tol:
