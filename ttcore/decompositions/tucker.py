@@ -635,19 +635,6 @@ class _StreamPlan:
         nd = len(self.shape)
         return len(self.order) >= 2 and self.order[-2:] == [nd - 2, nd - 1]
 
-    @property
-    def lead(self) -> bool:
-        """Whether the other two modes with a factor are the first two axes (a BTF's x, y).
-
-        Then, likewise, one projection ``L`` of the input on the last two factors
-        serves both their updates.
-        """
-        return self.pair and self.order[:2] == [0, 1] and len(self.order) == 4
-
-    def lead_shape(self) -> tuple[int, ...]:
-        nd = len(self.shape)
-        return tuple(self.ranks[m] if m >= nd - 2 else self.shape[m] for m in range(nd))
-
     def pair_shape(self) -> tuple[int, ...]:
         nd = len(self.shape)
         return tuple(self.extent(m, slice(None)) if m < nd - 2 else self.shape[m]
@@ -693,11 +680,9 @@ def _plan_streamed(shape: Sequence[int], ranks: Sequence[int], itemsize: int = 4
     p = _StreamPlan(shape, ranks)
     if p.last is None:  # nothing to project: the core is the input, converted
         return math.prod(shape) * itemsize + _fixed_overhead(shape)
-    modes = [] if p.lead else p.order[:-2] if p.pair else p.order
+    modes = p.order[:-2] if p.pair else p.order
     chunk = max([math.prod(p.y_shape(n, c)) for n in modes for c in p.chunks] + [0])
     big = math.prod(p.pair_shape() if p.pair else p.big_shape())
-    if p.lead:
-        big = max(big, math.prod(p.lead_shape()))
     # slabs: the converted one, two ping-pong projections, and the copies of a projection
     # whose trailing extent is short (see _contract)
     return int((max(chunk, big) + 5 * p.slab_values()) * itemsize) + _fixed_overhead(shape)
@@ -841,51 +826,6 @@ class _Streamer:
                 report(progress, done / total, what)
         return t
 
-    def lead_projection(self, u_p: np.ndarray, u_q: np.ndarray,
-                        progress: ProgressCallback | None, what: str) -> np.ndarray:
-        """``L``: each matrix ``M`` of the input's last two axes as ``U_p^T M U_q``."""
-        p = self.p
-        self.release()
-        out = np.empty(p.lead_shape(), dtype=self.work)
-        i_p, i_q = p.shape[-2:]
-        r_p, r_q = u_p.shape[1], u_q.shape[1]
-        a3 = self.a.reshape(-1, i_p, i_q)
-        o3 = _view(out, (-1, r_p, r_q))
-        step = max(1, BLOCK_VALUES // (i_p * i_q))
-        for r0 in range(0, a3.shape[0], step):
-            r1 = min(a3.shape[0], r0 + step)
-            x = self.bufs.get(0, (r1 - r0, i_p, i_q))
-            np.copyto(x, a3[r0:r1], casting="unsafe")
-            w = self.bufs.get(1, (r1 - r0, i_p, r_q))  # one tall GEMM, then stacked ones
-            np.matmul(_view(x, (-1, i_q)), u_q, out=_view(w, (-1, r_q)))
-            np.matmul(u_p.T, w, out=o3[r0:r1])
-            report(progress, r1 / a3.shape[0], what)
-        return out
-
-    def lead_gram(self, t: np.ndarray, which: int, u: np.ndarray,
-                  progress: ProgressCallback | None, what: str) -> np.ndarray:
-        """Gram of mode 0 (``which=0``, ``L`` times ``u = U_1`` along mode 1) or mode 1
-        (``which=1``, ``L`` times ``u = U_0`` along mode 0) of ``L``.
-
-        Column block by block of the trailing modes: one stacked GEMM whose result
-        has the Gram's mode first, so its Gram is a syrk.
-        """
-        i0, i1 = t.shape[:2]
-        t3 = _view(t, (i0, i1, -1))
-        cols = t3.shape[2]
-        g = np.zeros((t.shape[which], t.shape[which]))
-        step = max(1, 4 * BLOCK_VALUES // (i0 * i1))
-        for j0 in range(0, cols, step):
-            b = t3[:, :, j0:j0 + step]
-            # which=0: for each x, U_1^T B[x] -> (I_0, R_1, k); which=1: for each y,
-            # U_0^T B[:, y] -> (I_1, R_0, k)
-            if which == 1:  # the items B[:, y] would lie rows far apart: copy the block
-                b = np.ascontiguousarray(b).transpose(1, 0, 2)
-            z = np.matmul(u.T, b)
-            _gram_of_rows(g, _view(z, (z.shape[0], -1)))
-            report(progress, min(cols, j0 + step) / cols, what)
-        return g
-
     def _pair_rows(self, t: np.ndarray):
         """``(r0, r1, block)``: ``t`` as ``rows x I_p x I_q`` in blocks of rows."""
         i_p, i_q = t.shape[-2:]
@@ -1011,18 +951,7 @@ def _tucker_streamed(a: np.ndarray, ranks: tuple[int, ...], iters: int,
     held = None  # the last sweep's stored projection (T, or the last mode's), for the core
     for it in range(iters):
         held = None
-        single = [] if p.lead else order[:-2] if p.pair else order
-        if p.lead:
-            sub = next_pass(2)
-            u2, u3 = factors[order[2]], factors[order[3]]
-            assert u2 is not None and u3 is not None
-            lead = st.lead_projection(u2, u3, scaled(sub, 0.0, 0.3),
-                                      f"HOOI {it + 1}: projecting modes {order[2]}, {order[3]}")
-            update(0, st.lead_gram(lead, 0, factors[1], scaled(sub, 0.3, 0.65),
-                                   f"HOOI {it + 1}: Gram of all modes but 0"))
-            update(1, st.lead_gram(lead, 1, factors[0], scaled(sub, 0.65, 1.0),
-                                   f"HOOI {it + 1}: Gram of all modes but 1"))
-            del lead
+        single = order[:-2] if p.pair else order
         for n in single:
             what = f"HOOI {it + 1}: Gram of all modes but {n}"
             if n == p.last and it == iters - 1:  # stored: it becomes the core
