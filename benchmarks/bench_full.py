@@ -164,6 +164,8 @@ def main() -> int:
     p.add_argument("--psnr", type=float, default=30.0)
     p.add_argument("--peer-size", type=int, default=0)
     p.add_argument("--skip-full", action="store_true")
+    p.add_argument("--full-jobs", default="tt,tucker",
+                   help="full-size jobs to run, comma-separated (default tt,tucker)")
     p.add_argument("--timeout", type=float, default=3600)
     p.add_argument("--worker", help=argparse.SUPPRESS)
     p.add_argument("--tt-ranks", help=argparse.SUPPRESS)
@@ -197,7 +199,7 @@ def main() -> int:
               f"{time.perf_counter() - t0:.1f} s (generation or cache)")
         print(f"## full size {args.size} x {args.size} x 3 x 81 x 81, target {args.psnr} dB")
         f32 = args.size * args.size * 3 * 81 * 81 * 4 / 2**30
-        for job in ("tt", "tucker"):
+        for job in args.full_jobs.split(","):
             r = run(job, args, args.size, tucker_ranks=ints(args.tucker_ranks))
             print(_line(r), flush=True)
             if "failed" not in r:
@@ -216,8 +218,8 @@ def main() -> int:
         tk = run("tucker", args, s, tucker_ranks=ints(args.peer_tucker_ranks))
         print(_line(tt))
         print(_line(tk), flush=True)
-        peers = (("TT-SVD", "tensor_train", "tensorly-tt", tt, "tt_ranks"),
-                 ("Tucker", "tucker", "tensorly-tucker", tk, "tucker_ranks"))
+        peers = (("Tucker", "tucker", "tensorly-tucker", tk, "tucker_ranks"),
+                 ("TT-SVD", "tensor_train", "tensorly-tt", tt, "tt_ranks"))
         for label, peer_name, job, ours, key in peers:
             if "failed" in ours:
                 continue
