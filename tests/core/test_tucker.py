@@ -536,3 +536,15 @@ def test_streamed_core_is_made_in_place_or_by_one_more_pass(btf_like, streamed, 
     assert extra is True
     assert t.errors_per_iteration[-1] == t.errors_per_iteration[-2]
     assert t.error == pytest.approx(good.errors_per_iteration[1], rel=1e-3)
+
+
+def test_full_size_btf_plan_holds_one_projection_below_a_float32_copy():
+    # 256 x 256 x 3 x 81 x 81 at the 30 dB ranks: the plan is the shared projection T of the
+    # last two modes (236 x 236 x 3 x 81 x 81 float32) plus slabs - less than the input as
+    # float32, and below the 6 GB target with the memory-mapped uint8 input (1.29 GB) added
+    shape, ranks = (256, 256, 3, 81, 81), (236, 236, 3, 75, 75)
+    assert tk._streams(shape, ranks, 3, 4)
+    plan = plan_memory(shape, ranks, 3, 4)
+    t_bytes = 236 * 236 * 3 * 81 * 81 * 4
+    assert t_bytes <= plan <= t_bytes + 0.5e9
+    assert plan < math.prod(shape) * 4 and plan + math.prod(shape) < 6e9

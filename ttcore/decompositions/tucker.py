@@ -660,32 +660,36 @@ class _StreamPlan:
         unit = math.prod(self.extent(m, chunk, False) for m in range(len(self.shape)) if m != n)
         return max(1, min(self.shape[n], values // max(1, unit)))
 
-    def slab_values(self) -> int:
-        """Largest slab (converted input) of any pass; its projections are no larger."""
-        if self.last is None:
-            return 0
+    def slab_values(self, n: int, values: int) -> int:
+        """Largest slab (converted input) of mode ``n``'s passes; its projections are no larger."""
         out = 0
         for chunk in self.chunks:
-            for n, values in [(m, _slab_values()) for m in self.order] + [(self.last,
-                                                                         2 * _slab_values())]:
-                unit = math.prod(self.extent(m, chunk, False)
-                                 for m in range(len(self.shape)) if m != n)
-                out = max(out, unit * self.thickness(n, chunk, values))
+            unit = math.prod(self.extent(m, chunk, False) for m in range(len(self.shape)) if m != n)
+            out = max(out, unit * self.thickness(n, chunk, values))
         return out
 
 
 def _plan_streamed(shape: Sequence[int], ranks: Sequence[int], itemsize: int = 4) -> int:
-    """Peak bytes of the streamed path: one all-but-one projection (the last mode's, which
-    becomes the core, or a chunk's) plus the slab buffers."""
+    """Peak bytes of the streamed path: the larger of a chunk's all-but-one projection and
+    the full projection that becomes the core (``T`` or the last mode's), plus slabs.
+
+    Slabs: the converted one, two ping-pong projections, and the copies of a projection whose
+    trailing extent is short (see :func:`_contract`): five at most.
+    """
     p = _StreamPlan(shape, ranks)
     if p.last is None:  # nothing to project: the core is the input, converted
         return math.prod(shape) * itemsize + _fixed_overhead(shape)
-    modes = p.order[:-2] if p.pair else p.order
-    chunk = max([math.prod(p.y_shape(n, c)) for n in modes for c in p.chunks] + [0])
-    big = math.prod(p.pair_shape() if p.pair else p.big_shape())
-    # slabs: the converted one, two ping-pong projections, and the copies of a projection
-    # whose trailing extent is short (see _contract)
-    return int((max(chunk, big) + 5 * p.slab_values()) * itemsize) + _fixed_overhead(shape)
+    chunked = p.order[:-2] if p.pair else p.order
+    peak = 0
+    if chunked:
+        peak = (max(math.prod(p.y_shape(n, c)) for n in chunked for c in p.chunks)
+                + 5 * max(p.slab_values(n, _slab_values()) for n in chunked))
+    if p.pair:  # the chunk buffers are freed first; T is filled with quarter slabs
+        full = math.prod(p.pair_shape()) + 5 * p.slab_values(len(shape) - 2,
+                                                             _slab_values() // 4)
+    else:
+        full = math.prod(p.big_shape()) + 5 * p.slab_values(p.last, 2 * _slab_values())
+    return int(max(peak, full) * itemsize) + _fixed_overhead(shape)
 
 
 def _streams(shape: Sequence[int], ranks: Sequence[int], iters: int, itemsize: int) -> bool:
