@@ -52,10 +52,14 @@ How it is computed (built for the full-size 1.29e9-value uint8 BTF on 2 cores):
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import math
+import os
+import threading
 import warnings
 from collections.abc import Mapping, Sequence
+from concurrent.futures import ThreadPoolExecutor, wait
 from typing import Any, Literal
 
 import numpy as np
@@ -130,27 +134,38 @@ class _Buffers:
 
 
 def _gram(t: np.ndarray, mode: int, work: np.dtype, progress: ProgressCallback | None,
-          what: str) -> np.ndarray:
-    """Mode-``mode`` Gram matrix ``T_(mode) T_(mode)^T`` in float64, streaming over ``t``."""
+          what: str, workers: _Workers | None = None) -> np.ndarray:
+    """Mode-``mode`` Gram matrix ``T_(mode) T_(mode)^T`` in float64, streaming over ``t``.
+
+    Blocks go to ``workers`` when given (each thread with its own buffer).
+    """
     t3, a, n, b = _as3(t, mode)
     g = np.zeros((n, n), dtype=np.float64)
-    bufs = _Buffers(work)
-    total = _n_blocks(a, n, b)
-    for k, (a0, a1, b0, b1) in enumerate(_blocks(a, n, b)):
+    local = _Buffers(work)
+
+    def block(a0: int, a1: int, b0: int, b1: int) -> np.ndarray:
+        bufs = workers.bufs() if workers is not None else local
         x = t3[a0:a1, :, b0:b1]
         ka, kb = a1 - a0, b1 - b0
-        if kb == 1:  # (ka, n) rows: its transpose is F-ordered, as syrk likes it
+        if kb == 1:  # (ka, n) rows
             m = bufs.get(0, (ka, n))
             np.copyto(m, x[:, :, 0], casting="unsafe")
-            m = m.T
-        else:  # convert and bring mode n to the front in one copy
-            m = bufs.get(0, (n, ka, kb))
-            np.copyto(m, x.transpose(1, 0, 2), casting="unsafe")
-            m = m.reshape(n, ka * kb)
+            return m.T @ m
+        m = bufs.get(0, (n, ka, kb))  # convert and bring mode n to the front in one copy
+        np.copyto(m, x.transpose(1, 0, 2), casting="unsafe")
+        m = m.reshape(n, ka * kb)
         # numpy's m @ m.T is a syrk; one BLAS library for every product (scipy's own
         # OpenBLAS, next to numpy's, doubled the threads on a loaded 2-core machine)
-        g += m @ m.T
-        report(progress, (k + 1) / total, what)
+        return m @ m.T
+
+    if workers is None:
+        total = _n_blocks(a, n, b)
+        for k, blk in enumerate(_blocks(a, n, b)):
+            g += block(*blk)
+            report(progress, (k + 1) / total, what)
+        return g
+    tasks = [lambda blk=blk: block(*blk) for blk in _blocks(a, n, b)]
+    workers.run(tasks, progress, what, combine=g.__iadd__)
     return g
 
 
@@ -680,15 +695,16 @@ def _plan_streamed(shape: Sequence[int], ranks: Sequence[int], itemsize: int = 4
     if p.last is None:  # nothing to project: the core is the input, converted
         return math.prod(shape) * itemsize + _fixed_overhead(shape)
     chunked = p.order[:-2] if p.pair else p.order
+    k = 5 * _n_workers()  # five slabs per worker thread
     peak = 0
     if chunked:
         peak = (max(math.prod(p.y_shape(n, c)) for n in chunked for c in p.chunks)
-                + 5 * max(p.slab_values(n, _slab_values()) for n in chunked))
+                + k * max(p.slab_values(n, _slab_values()) for n in chunked))
     if p.pair:  # the chunk buffers are freed first; T is filled with quarter slabs
-        full = math.prod(p.pair_shape()) + 5 * p.slab_values(len(shape) - 2,
+        full = math.prod(p.pair_shape()) + k * p.slab_values(len(shape) - 2,
                                                              _slab_values() // 4)
     else:
-        full = math.prod(p.big_shape()) + 5 * p.slab_values(p.last, 2 * _slab_values())
+        full = math.prod(p.big_shape()) + k * p.slab_values(p.last, 2 * _slab_values())
     return int(max(peak, full) * itemsize) + _fixed_overhead(shape)
 
 
@@ -729,36 +745,123 @@ def _chain(src: np.ndarray, perm: Sequence[int], projected: Sequence[int],
     return x
 
 
-def _gram_of_rows(g: np.ndarray, y: np.ndarray) -> None:
-    """``g += y @ y.T`` for ``y`` (``n x rest``), column block by block (float32 products)."""
-    step = max(1, 4 * BLOCK_VALUES // y.shape[0])
-    for j in range(0, y.shape[1], step):
-        b = y[:, j:j + step]
-        g += b @ b.T
+class _Workers:
+    """Independent block tasks on ``n`` threads, each thread with its own slab buffers.
+
+    Used with BLAS limited to one thread (:func:`_one_blas_thread`): on a loaded
+    2-core machine OpenBLAS's own threads, which wait for each other after every
+    call, made the streamed passes about three times slower than one thread,
+    while independent blocks on two Python threads (numpy releases the GIL in
+    BLAS) only meet at the end of a pass. Progress and cancellation stay on the
+    calling thread, reported as the tasks finish in order.
+    """
+
+    def __init__(self, work: np.dtype, n: int) -> None:
+        self.work, self.n = work, n
+        self._local = threading.local()
+        self._pool = ThreadPoolExecutor(n) if n > 1 else None
+
+    def bufs(self) -> _Buffers:
+        """This thread's slab buffers."""
+        b = getattr(self._local, "bufs", None)
+        if b is None:
+            b = self._local.bufs = _Buffers(self.work)
+        return b
+
+    def release(self) -> None:
+        """Drop every thread's buffers."""
+        self._local = threading.local()
+
+    def run(self, tasks: Sequence[Any], progress: ProgressCallback | None = None,
+            what: str = "", combine: Any = None) -> list[Any]:
+        """Run the callables ``tasks``, ``progress`` after each one; returns their results in
+        order, or passes each to ``combine`` as it comes (then nothing is kept). At most two
+        tasks per thread are submitted ahead, so finished results never pile up."""
+        total = len(tasks)
+        out: list[Any] = []
+
+        def take(k: int, res: Any) -> None:
+            if combine is not None:
+                combine(res)
+            else:
+                out.append(res)
+            report(progress, (k + 1) / total, what)
+
+        if self._pool is None:
+            for k, task in enumerate(tasks):
+                take(k, task())
+            return out
+        ahead = 2 * self.n
+        futures = {k: self._pool.submit(tasks[k]) for k in range(min(total, ahead))}
+        try:
+            for k in range(total):
+                res = futures.pop(k).result()
+                if k + ahead < total:
+                    futures[k + ahead] = self._pool.submit(tasks[k + ahead])
+                take(k, res)
+                del res
+        except BaseException:
+            for fut in futures.values():
+                fut.cancel()
+            wait(list(futures.values()))  # the running ones write into shared arrays
+            raise
+        return out
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
 
 
-def _gram_of_columns(g: np.ndarray, y: np.ndarray, progress: ProgressCallback | None,
-                     what: str) -> None:
-    """``g += y.T @ y`` for ``y`` (``rest x n``), row block by row block."""
-    step = max(1, 4 * BLOCK_VALUES // y.shape[1])
-    for r0 in range(0, y.shape[0], step):
-        b = y[r0:r0 + step]
-        g += b.T @ b
-        report(progress, (r0 + b.shape[0]) / y.shape[0], what)
+def _n_workers() -> int:
+    """Worker threads of the streamed passes: one per CPU (at most 2), if threadpoolctl can
+    hold BLAS to one thread; else 1 (BLAS threads as configured)."""
+    n = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    try:
+        import threadpoolctl  # noqa: F401
+    except ImportError:
+        return 1
+    return max(1, min(2, n or 1))
+
+
+def _one_blas_thread() -> tuple[Any, int]:
+    """``(context, workers)``: with several workers, BLAS limited to one thread meanwhile."""
+    n = _n_workers()
+    if n < 2:
+        return contextlib.nullcontext(), 1
+    from threadpoolctl import threadpool_limits
+    return threadpool_limits(limits=1, user_api="blas"), n
 
 
 class _Streamer:
     """The streamed passes over the input ``a`` for the plan ``p``."""
 
-    def __init__(self, a: np.ndarray, p: _StreamPlan, work: np.dtype) -> None:
-        self.a, self.p, self.work = a, p, work
-        self.bufs = _Buffers(work)
+    def __init__(self, a: np.ndarray, p: _StreamPlan, work: np.dtype, workers: _Workers) -> None:
+        self.a, self.p, self.work, self.w = a, p, work, workers
         self._y: np.ndarray | None = None  # the chunk projection, reused by every mode
 
     def release(self) -> None:
         """Free the chunk projection and slab buffers (before a full projection is allocated)."""
         self._y = None
-        self.bufs = _Buffers(self.work)
+        self.w.release()
+
+    def _chain_task(self, src: np.ndarray, perm: Sequence[int], projected: Sequence[int],
+                    factors: Sequence[np.ndarray | None], out: np.ndarray | None = None,
+                    store: Any = None):
+        def task() -> None:
+            y = _chain(src, perm, projected, factors, self.w.bufs(), out=out)
+            if store is not None:
+                store(y)
+        return task
+
+    def _gram_tasks(self, y: np.ndarray, rows_first: bool) -> list[Any]:
+        """Tasks giving partial Grams of ``y`` (``n x rest`` if ``rows_first``, else transposed)."""
+        if rows_first:
+            step = max(1, 4 * BLOCK_VALUES // y.shape[0])
+            blocks = [y[:, j:j + step] for j in range(0, y.shape[1], step)]
+            return [lambda b=b: b @ b.T for b in blocks]
+        step = max(1, 4 * BLOCK_VALUES // y.shape[1])
+        blocks = [y[r:r + step] for r in range(0, y.shape[0], step)]
+        return [lambda b=b: b.T @ b for b in blocks]
 
     def mode_gram(self, n: int, factors: Sequence[np.ndarray | None],
                   progress: ProgressCallback | None, what: str) -> np.ndarray:
@@ -766,21 +869,18 @@ class _Streamer:
         p = self.p
         perm, projected = p.mode_chain(n)
         g = np.zeros((p.shape[n], p.shape[n]))
-        plans = [(c, p.thickness(n, c)) for c in p.chunks]
-        total = sum(-(-p.shape[n] // kn) for _, kn in plans)
-        done = 0
         if self._y is None:  # sized for every mode, so it is allocated once
             size = max(math.prod(p.y_shape(m, c)) for m in p.order for c in p.chunks)
             self._y = np.empty(size, dtype=self.work)
-        for chunk, kn in plans:
+        for k, chunk in enumerate(p.chunks):
+            sub = scaled(progress, k / len(p.chunks), (k + 1) / len(p.chunks))
             shape = p.y_shape(n, chunk)
             y = _view(self._y[:math.prod(shape)], shape)
-            for n0, n1, src in _slabs(self.a, p, n, chunk, kn):
-                _chain(src, perm, projected, factors, self.bufs, out=y[n0:n1])
-                done += 1
-                report(progress, 0.95 * done / total, what)
-            _gram_of_rows(g, _view(y, (shape[0], -1)))
-        report(progress, 1.0, what)
+            tasks = [self._chain_task(src, perm, projected, factors, out=y[n0:n1])
+                     for n0, n1, src in _slabs(self.a, p, n, chunk, p.thickness(n, chunk))]
+            self.w.run(tasks, scaled(sub, 0.0, 0.9), what)
+            self.w.run(self._gram_tasks(_view(y, (shape[0], -1)), True), scaled(sub, 0.9, 1.0),
+                       what, combine=g.__iadd__)
         return g
 
     def last_projection(self, factors: Sequence[np.ndarray | None],
@@ -793,19 +893,28 @@ class _Streamer:
         self.release()
         big = np.empty(p.big_shape(), dtype=self.work)
         axes = [m for m in range(len(p.shape)) if m != n]
-        plans = [(c, p.thickness(n, c, 2 * _slab_values())) for c in p.chunks]
-        total = sum(-(-p.shape[n] // kn) for _, kn in plans)
-        done = 0
-        for chunk, kn in plans:
+        tasks = []
+        for chunk in p.chunks:
             idx: list[slice] = [slice(None)] * len(axes)
             if p.split is not None:
                 idx[axes.index(p.split)] = chunk
-            for n0, n1, src in _slabs(self.a, p, n, chunk, kn):
-                y = _chain(src, perm, projected, factors, self.bufs)
-                big[tuple(idx) + (slice(n0, n1),)] = y.swapaxes(-1, -2)
-                done += 1
-                report(progress, done / total, what)
+            for n0, n1, src in _slabs(self.a, p, n, chunk,
+                                      p.thickness(n, chunk, 2 * _slab_values())):
+                dst = big[tuple(idx) + (slice(n0, n1),)]
+
+                def store(y: np.ndarray, dst: np.ndarray = dst) -> None:
+                    dst[...] = y.swapaxes(-1, -2)
+                tasks.append(self._chain_task(src, perm, projected, factors, store=store))
+        self.w.run(tasks, progress, what)
         return big
+
+    def last_gram(self, big: np.ndarray, progress: ProgressCallback | None,
+                  what: str) -> np.ndarray:
+        i = big.shape[-1]
+        g = np.zeros((i, i))
+        self.w.run(self._gram_tasks(_view(big, (-1, i)), False), progress, what,
+                   combine=g.__iadd__)
+        return g
 
     def pair_projection(self, factors: Sequence[np.ndarray | None],
                         progress: ProgressCallback | None, what: str) -> np.ndarray:
@@ -815,44 +924,60 @@ class _Streamer:
         perm, projected = p.pair_chain()
         self.release()
         t = np.empty(p.pair_shape(), dtype=self.work)
-        # thin slabs (a quarter of the usual): T is the peak of the job
-        plans = [(c, p.thickness(n, c, _slab_values() // 4)) for c in p.chunks]
-        total = sum(-(-p.shape[n] // kn) for _, kn in plans)
-        done = 0
-        for chunk, kn in plans:
-            for n0, n1, src in _slabs(self.a, p, n, chunk, kn):
+        tasks = []
+        for chunk in p.chunks:
+            # thin slabs (a quarter of the usual): T is the peak of the job
+            for n0, n1, src in _slabs(self.a, p, n, chunk,
+                                      p.thickness(n, chunk, _slab_values() // 4)):
                 idx: list[slice] = [slice(None)] * len(p.shape)
                 if p.split is not None:
                     idx[p.split] = chunk
                 idx[n] = slice(n0, n1)
-                t[tuple(idx)] = _chain(src, perm, projected, factors, self.bufs)
-                done += 1
-                report(progress, done / total, what)
+
+                def store(y: np.ndarray, dst: np.ndarray = t[tuple(idx)]) -> None:
+                    dst[...] = y
+                tasks.append(self._chain_task(src, perm, projected, factors, store=store))
+        self.w.run(tasks, progress, what)
         return t
 
-    def _pair_rows(self, t: np.ndarray):
+    def _pair_rows(self, t: np.ndarray) -> list[tuple[int, int, np.ndarray]]:
         """``(r0, r1, block)``: ``t`` as ``rows x I_p x I_q`` in blocks of rows."""
         i_p, i_q = t.shape[-2:]
         t3 = _view(t, (-1, i_p, i_q))
         step = max(1, BLOCK_VALUES // (i_p * i_q))  # small: T is the peak of the job
-        for r0 in range(0, t3.shape[0], step):
-            yield r0, min(t3.shape[0], r0 + step), t3[r0:r0 + step]
+        return [(r0, min(t3.shape[0], r0 + step), t3[r0:r0 + step])
+                for r0 in range(0, t3.shape[0], step)]
 
     def pair_gram(self, t: np.ndarray, which: int, u: np.ndarray,
                   progress: ProgressCallback | None, what: str) -> np.ndarray:
         """Gram of mode ``p`` (``which=0``, each matrix times ``u`` = ``U_q``) or ``q``
         (``which=1``, ``U_p^T`` times each matrix) of ``T``."""
         i = t.shape[-2 + which]
-        g = np.zeros((i, i))
-        rows = math.prod(t.shape[:-2])
-        for _, r1, blk in self._pair_rows(t):
+
+        def part(blk: np.ndarray) -> np.ndarray:
             # (M U_q)^T = U_q^T M^T (k, R_q, I_p), or U_p^T M (k, R_p, I_q): the mode of the
             # Gram comes last, so the stacked result is one tall matrix and its Gram a syrk
             w = np.matmul(u.T, blk.transpose(0, 2, 1) if which == 0 else blk)
             wr = _view(w, (-1, i))
-            g += wr.T @ wr
-            report(progress, r1 / rows, what)
+            return wr.T @ wr
+
+        g = np.zeros((i, i))
+        self.w.run([lambda b=blk: part(b) for _, _, blk in self._pair_rows(t)], progress, what,
+                   combine=g.__iadd__)
         return g
+
+    def _in_place(self, flat_in: np.ndarray, blocks: Sequence[tuple[int, int, Any]],
+                  width: int, progress: ProgressCallback | None) -> None:
+        """Write block ``k``'s result (``r1 - r0`` rows of ``width``) at rows ``r0:r1`` of
+        ``flat_in`` seen as ``rows x width``, in order: every block is computed, on the
+        workers, before any of its rows are written, and rows only move down."""
+        step = max(1, self.w.n)
+        for k in range(0, len(blocks), step):
+            group = blocks[k:k + step]
+            results = self.w.run([fn for _, _, fn in group])
+            for (r0, r1, _), res in zip(group, results, strict=True):
+                flat_in[r0 * width:r1 * width] = res.reshape(-1)
+            report(progress, group[-1][1] / blocks[-1][1], "computing the core")
 
     def pair_core_in_place(self, t: np.ndarray, u_p: np.ndarray, u_q: np.ndarray,
                            progress: ProgressCallback | None) -> tuple[np.ndarray, float]:
@@ -864,12 +989,10 @@ class _Streamer:
         r_p, r_q = u_p.shape[1], u_q.shape[1]
         shape = t.shape[:-2] + (r_p, r_q)
         rows = math.prod(t.shape[:-2])
-        flat = _view(t, (-1,))
-        for r0, r1, blk in self._pair_rows(t):
-            out = np.matmul(np.matmul(u_p.T, blk), u_q)
-            flat[r0 * r_p * r_q:r1 * r_p * r_q] = out.reshape(-1)
-            report(progress, r1 / rows, "computing the core")
-        del flat, blk
+        blocks = [(r0, r1, lambda b=blk: np.matmul(np.matmul(u_p.T, b), u_q))
+                  for r0, r1, blk in self._pair_rows(t)]
+        self._in_place(_view(t, (-1,)), blocks, r_p * r_q, progress)
+        del blocks
         t.resize((rows * r_p * r_q,), refcheck=False)  # realloc: shrinks in place
         core = t.reshape(shape)
         return core, _sq_norm(core)
@@ -888,14 +1011,12 @@ class _Streamer:
         i_n, r_n = u.shape
         shape = big.shape[:-1] + (r_n,)
         rows = big.size // i_n
-        flat = big.reshape(-1)
+        y = _view(big, (rows, i_n))
         step = max(1, 4 * BLOCK_VALUES // i_n)
-        for r0 in range(0, rows, step):
-            r1 = min(rows, r0 + step)
-            blk = _view(flat[r0 * i_n:r1 * i_n], (r1 - r0, i_n)) @ u
-            flat[r0 * r_n:r1 * r_n] = blk.reshape(-1)
-            report(progress, r1 / rows, "computing the core")
-        del flat
+        blocks = [(r0, min(rows, r0 + step), lambda b=y[r0:r0 + step]: b @ u)
+                  for r0 in range(0, rows, step)]
+        self._in_place(_view(big, (-1,)), blocks, r_n, progress)
+        del blocks, y
         big.resize((rows * r_n,), refcheck=False)  # realloc: shrinks in place
         core = big.reshape(shape)
         return np.moveaxis(core, -1, n), _sq_norm(core)
@@ -904,6 +1025,19 @@ class _Streamer:
 def _tucker_streamed(a: np.ndarray, ranks: tuple[int, ...], iters: int,
                      progress: ProgressCallback | None, tol: float | None, work: np.dtype,
                      norm2: float, w_norm: float) -> Tucker:
+    """:func:`_streamed_hooi` with one BLAS thread per worker thread (see :class:`_Workers`)."""
+    ctx, n = _one_blas_thread()
+    workers = _Workers(work, n)
+    try:
+        with ctx:
+            return _streamed_hooi(a, ranks, iters, progress, tol, work, norm2, w_norm, workers)
+    finally:
+        workers.close()
+
+
+def _streamed_hooi(a: np.ndarray, ranks: tuple[int, ...], iters: int,
+                   progress: ProgressCallback | None, tol: float | None, work: np.dtype,
+                   norm2: float, w_norm: float, workers: _Workers) -> Tucker:
     """HOSVD + HOOI where every pass reads the input in slabs and stores one projection.
 
     HOSVD: one Gram of the input per mode. HOOI, mode ``n``: the input
@@ -934,10 +1068,10 @@ def _tucker_streamed(a: np.ndarray, ranks: tuple[int, ...], iters: int,
         done[0] += k
         return scaled(progress, lo, w_norm + w_pass * done[0])
 
-    st = _Streamer(a, p, work)
+    st = _Streamer(a, p, work, workers)
     factors: list[np.ndarray | None] = [None] * len(shape)
     for n in order:
-        g = _gram(a, n, work, next_pass(), f"HOSVD: Gram of mode {n}")
+        g = _gram(a, n, work, next_pass(), f"HOSVD: Gram of mode {n}", workers)
         factors[n] = np.ascontiguousarray(_leading(g, ranks[n])[0], dtype=work)
     errors: list[float] = []
     lam = np.zeros(1)
@@ -961,8 +1095,7 @@ def _tucker_streamed(a: np.ndarray, ranks: tuple[int, ...], iters: int,
             if n == p.last and it == iters - 1:  # stored: it becomes the core
                 sub = next_pass()
                 held = st.last_projection(factors, scaled(sub, 0.0, 0.8), what)
-                g = np.zeros((shape[n], shape[n]))
-                _gram_of_columns(g, _view(held, (-1, shape[n])), scaled(sub, 0.8, 1.0), what)
+                g = st.last_gram(held, scaled(sub, 0.8, 1.0), what)
             else:
                 g = st.mode_gram(n, factors, next_pass(), what)
             update(n, g)
