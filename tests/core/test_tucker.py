@@ -548,3 +548,41 @@ def test_full_size_btf_plan_holds_one_projection_below_a_float32_copy():
     t_bytes = 236 * 236 * 3 * 81 * 81 * 4
     assert t_bytes <= plan <= t_bytes + 0.5e9
     assert plan < math.prod(shape) * 4 and plan + math.prod(shape) < 6e9
+
+
+@pytest.mark.parametrize("n", [1, 2])
+def test_streamed_workers_agree_and_cancel(btf_like, streamed, monkeypatch, n):
+    # one worker (no threadpoolctl) or two threads with BLAS on one thread: the same blocks,
+    # combined in the same order, so the same result; a cancel stops within the pass
+    if n == 2:
+        pytest.importorskip("threadpoolctl")
+    monkeypatch.setattr(tk, "_n_workers", lambda: n)
+    monkeypatch.setattr(tk, "BLOCK_VALUES", 512)  # many blocks per pass
+    ranks = (6, 5, 3, 4, 4)
+    t = ttcore.tucker(btf_like, ranks=ranks, iters=2)
+    monkeypatch.setattr(tk, "_n_workers", lambda: 1)
+    ref = ttcore.tucker(btf_like, ranks=ranks, iters=2)
+    assert t.errors_per_iteration == pytest.approx(ref.errors_per_iteration, rel=1e-6)
+    np.testing.assert_allclose(t.full(), ref.full(), rtol=0, atol=1e-3)
+    monkeypatch.setattr(tk, "_n_workers", lambda: n)
+    seen = []
+
+    def stop_in_hooi(fraction, message):
+        seen.append(message)
+        return "HOOI 1" not in message
+
+    with pytest.raises(Cancelled):
+        ttcore.tucker(btf_like, ranks=ranks, progress=stop_in_hooi)
+    assert sum("HOOI" in m for m in seen) == 1
+
+
+def test_worker_results_come_in_order_and_are_combined(monkeypatch):
+    pytest.importorskip("threadpoolctl")
+    w = tk._Workers(np.dtype(np.float32), 2)
+    try:
+        tasks = [lambda k=k: k * k for k in range(20)]
+        assert w.run(tasks) == [k * k for k in range(20)]
+        got = []
+        assert w.run(tasks, combine=got.append) == [] and got == [k * k for k in range(20)]
+    finally:
+        w.close()

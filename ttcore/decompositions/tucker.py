@@ -47,7 +47,11 @@ How it is computed (built for the full-size 1.29e9-value uint8 BTF on 2 cores):
   the core times ``I_v I_l / (R_v R_l)``) plus a few 16 MB slabs.
 - Every product goes through numpy's BLAS (Grams as ``m @ m.T``, a syrk): on a
   loaded 2-core machine a second OpenBLAS thread pool (scipy's) made the Grams
-  many times slower.
+  many times slower. The streamed passes run their independent slabs on two
+  worker threads with BLAS held to one thread (threadpoolctl, when installed;
+  otherwise one worker and BLAS as configured): OpenBLAS's own threads wait for
+  each other after every call and, on a shared machine, made the full-size job
+  about three times slower than a single thread.
 """
 
 from __future__ import annotations
