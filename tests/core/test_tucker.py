@@ -37,6 +37,13 @@ def rel(a, b):
     return float(np.linalg.norm(np.asarray(a, np.float64) - b) / np.linalg.norm(b))
 
 
+@pytest.fixture(autouse=True)
+def one_worker(monkeypatch):
+    """The streamed passes on the calling thread: the tiny blocks of these tests would
+    spend their time handing work between threads (two workers: their own tests below)."""
+    monkeypatch.setattr(tk, "_n_workers", lambda: 1)
+
+
 @pytest.fixture
 def btf_like(rng):
     """A small 5-mode tensor with decaying spectra, stored as uint8 like a BTF."""

@@ -57,12 +57,14 @@ How it is computed (built for the full-size 1.29e9-value uint8 BTF on 2 cores):
 from __future__ import annotations
 
 import contextlib
+import itertools
 import logging
 import math
 import os
 import threading
 import warnings
-from collections.abc import Mapping, Sequence
+from collections import deque
+from collections.abc import Iterable, Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor, wait
 from typing import Any, Literal
 
@@ -709,7 +711,9 @@ def _plan_streamed(shape: Sequence[int], ranks: Sequence[int], itemsize: int = 4
                                                              _slab_values() // 4)
     else:
         full = math.prod(p.big_shape()) + k * p.slab_values(p.last, 2 * _slab_values())
-    return int(max(peak, full) * itemsize) + _fixed_overhead(shape)
+    # the results in flight between the workers and the calling thread (see _Workers.run)
+    in_flight = 2 * (_n_workers() + 1) * BLOCK_VALUES
+    return int((max(peak, full) + in_flight) * itemsize) + _fixed_overhead(shape)
 
 
 def _streams(shape: Sequence[int], ranks: Sequence[int], iters: int, itemsize: int) -> bool:
@@ -776,12 +780,14 @@ class _Workers:
         """Drop every thread's buffers."""
         self._local = threading.local()
 
-    def run(self, tasks: Sequence[Any], progress: ProgressCallback | None = None,
-            what: str = "", combine: Any = None) -> list[Any]:
-        """Run the callables ``tasks``, ``progress`` after each one; returns their results in
-        order, or passes each to ``combine`` as it comes (then nothing is kept). At most two
-        tasks per thread are submitted ahead, so finished results never pile up."""
-        total = len(tasks)
+    def run(self, tasks: Iterable[Any], progress: ProgressCallback | None = None,
+            what: str = "", combine: Any = None, total: int | None = None) -> list[Any]:
+        """Run the callables ``tasks`` (``total`` of them if not a sequence), ``progress``
+        after each one; returns their results in order, or passes each to ``combine`` as it
+        comes (then nothing is kept). Tasks are taken lazily, one more than there are
+        threads ahead, so neither tasks nor finished results pile up."""
+        if total is None:
+            total = len(tasks)  # type: ignore[arg-type]
         out: list[Any] = []
 
         def take(k: int, res: Any) -> None:
@@ -789,25 +795,29 @@ class _Workers:
                 combine(res)
             else:
                 out.append(res)
-            report(progress, (k + 1) / total, what)
+            report(progress, (k + 1) / max(1, total), what)
 
+        it = iter(tasks)
         if self._pool is None:
-            for k, task in enumerate(tasks):
+            for k, task in enumerate(it):
                 take(k, task())
             return out
-        ahead = 2 * self.n
-        futures = {k: self._pool.submit(tasks[k]) for k in range(min(total, ahead))}
+        pending: deque = deque()
+        for task in itertools.islice(it, self.n + 1):
+            pending.append(self._pool.submit(task))
+        k = 0
         try:
-            for k in range(total):
-                res = futures.pop(k).result()
-                if k + ahead < total:
-                    futures[k + ahead] = self._pool.submit(tasks[k + ahead])
+            while pending:
+                res = pending.popleft().result()
+                for task in itertools.islice(it, 1):
+                    pending.append(self._pool.submit(task))
                 take(k, res)
+                k += 1
                 del res
         except BaseException:
-            for fut in futures.values():
+            for fut in pending:
                 fut.cancel()
-            wait(list(futures.values()))  # the running ones write into shared arrays
+            wait(list(pending))  # the running ones write into shared arrays
             raise
         return out
 
@@ -944,13 +954,14 @@ class _Streamer:
         self.w.run(tasks, progress, what)
         return t
 
-    def _pair_rows(self, t: np.ndarray) -> list[tuple[int, int, np.ndarray]]:
-        """``(r0, r1, block)``: ``t`` as ``rows x I_p x I_q`` in blocks of rows."""
+    def _pair_rows(self, t: np.ndarray) -> tuple[int, Any]:
+        """``(count, blocks)``: ``t`` as ``rows x I_p x I_q``, lazily in ``(r0, r1, block)``."""
         i_p, i_q = t.shape[-2:]
         t3 = _view(t, (-1, i_p, i_q))
         step = max(1, BLOCK_VALUES // (i_p * i_q))  # small: T is the peak of the job
-        return [(r0, min(t3.shape[0], r0 + step), t3[r0:r0 + step])
-                for r0 in range(0, t3.shape[0], step)]
+        rows = t3.shape[0]
+        return -(-rows // step), ((r0, min(rows, r0 + step), t3[r0:r0 + step])
+                                  for r0 in range(0, rows, step))
 
     def pair_gram(self, t: np.ndarray, which: int, u: np.ndarray,
                   progress: ProgressCallback | None, what: str) -> np.ndarray:
@@ -966,22 +977,24 @@ class _Streamer:
             return wr.T @ wr
 
         g = np.zeros((i, i))
-        self.w.run([lambda b=blk: part(b) for _, _, blk in self._pair_rows(t)], progress, what,
-                   combine=g.__iadd__)
+        count, blocks = self._pair_rows(t)
+        self.w.run((lambda b=blk: part(b) for _, _, blk in blocks), progress, what,
+                   combine=g.__iadd__, total=count)
         return g
 
-    def _in_place(self, flat_in: np.ndarray, blocks: Sequence[tuple[int, int, Any]],
+    def _in_place(self, flat_in: np.ndarray, count: int, blocks: Iterable[tuple[int, int, Any]],
                   width: int, progress: ProgressCallback | None) -> None:
         """Write block ``k``'s result (``r1 - r0`` rows of ``width``) at rows ``r0:r1`` of
-        ``flat_in`` seen as ``rows x width``, in order: every block is computed, on the
+        ``flat_in`` seen as ``rows x width``, in order: a group of blocks is computed, on the
         workers, before any of its rows are written, and rows only move down."""
-        step = max(1, self.w.n)
-        for k in range(0, len(blocks), step):
-            group = blocks[k:k + step]
+        it = iter(blocks)
+        done = 0
+        while group := list(itertools.islice(it, max(1, self.w.n))):
             results = self.w.run([fn for _, _, fn in group])
             for (r0, r1, _), res in zip(group, results, strict=True):
                 flat_in[r0 * width:r1 * width] = res.reshape(-1)
-            report(progress, group[-1][1] / blocks[-1][1], "computing the core")
+            done += len(group)
+            report(progress, done / count, "computing the core")
 
     def pair_core_in_place(self, t: np.ndarray, u_p: np.ndarray, u_q: np.ndarray,
                            progress: ProgressCallback | None) -> tuple[np.ndarray, float]:
@@ -993,9 +1006,11 @@ class _Streamer:
         r_p, r_q = u_p.shape[1], u_q.shape[1]
         shape = t.shape[:-2] + (r_p, r_q)
         rows = math.prod(t.shape[:-2])
-        blocks = [(r0, r1, lambda b=blk: np.matmul(np.matmul(u_p.T, b), u_q))
-                  for r0, r1, blk in self._pair_rows(t)]
-        self._in_place(_view(t, (-1,)), blocks, r_p * r_q, progress)
+        count, rows_blocks = self._pair_rows(t)
+        blocks = ((r0, r1, lambda b=blk: np.matmul(np.matmul(u_p.T, b), u_q))
+                  for r0, r1, blk in rows_blocks)
+        self._in_place(_view(t, (-1,)), count, blocks, r_p * r_q, progress)
+        del rows_blocks
         del blocks
         t.resize((rows * r_p * r_q,), refcheck=False)  # realloc: shrinks in place
         core = t.reshape(shape)
@@ -1017,9 +1032,9 @@ class _Streamer:
         rows = big.size // i_n
         y = _view(big, (rows, i_n))
         step = max(1, 4 * BLOCK_VALUES // i_n)
-        blocks = [(r0, min(rows, r0 + step), lambda b=y[r0:r0 + step]: b @ u)
-                  for r0 in range(0, rows, step)]
-        self._in_place(_view(big, (-1,)), blocks, r_n, progress)
+        blocks = ((r0, min(rows, r0 + step), lambda b=y[r0:r0 + step]: b @ u)
+                  for r0 in range(0, rows, step))
+        self._in_place(_view(big, (-1,)), -(-rows // step), blocks, r_n, progress)
         del blocks, y
         big.resize((rows * r_n,), refcheck=False)  # realloc: shrinks in place
         core = big.reshape(shape)
