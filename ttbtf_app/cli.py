@@ -541,6 +541,10 @@ def bench_table1(args: argparse.Namespace) -> dict[str, Any]:
     eps = None if args.sweep_eps is None else [float(e) for e in args.sweep_eps.split(",")]
     if eps is not None and not all(0 < e < 1 for e in eps):
         raise UsageError(f"--sweep-eps values must lie in (0, 1), got {args.sweep_eps!r}")
+    ratios = (None if args.sweep_ratios is None
+              else [float(k) for k in args.sweep_ratios.split(",") if k.strip()])
+    if ratios is not None and not all(k > 1 for k in ratios):
+        raise UsageError(f"--sweep-ratios values must exceed 1, got {args.sweep_ratios!r}")
     command = "ttbtf " + " ".join(sys.argv[1:] if args.argv is None else args.argv)
     results, sweeps = [], {}
     t0 = time.perf_counter()
@@ -558,7 +562,9 @@ def bench_table1(args: argparse.Namespace) -> dict[str, Any]:
                                fallback_ratio=args.tucker_ratio)
             results.append(res)
             if args.sweep:
-                kw = {} if eps is None else {"tt_eps": eps}
+                kw: dict[str, Any] = {} if eps is None else {"tt_eps": eps}
+                if ratios is not None:
+                    kw["tucker_ratios"] = ratios
                 sweeps[btf.name] = t1.sweep(btf, progress=scaled(sub, 0.6, 1.0), **kw)
             log.info("table1 %s done in %.1f s", btf.name, res["seconds"])
             if out is not None:         # a long run keeps what it has measured so far
@@ -753,7 +759,9 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--no-charts", dest="charts", action="store_false",
                    help="no PNG/SVG charts (CSV and JSON still written)")
     g.add_argument("--sweep-eps", metavar="E,E", help="TT rounding tolerances of the sweep "
-                   "(default 0.015 ... 0.2)")
+                   "(default 0.015 ... 0.2; one TT-SVD at 2/3 of the smallest, then rounding)")
+    g.add_argument("--sweep-ratios", metavar="K,K", help="compression ratios of the Tucker "
+                   "rank sweep (default 200,100,50,25,12,6; each a full HOSVD + HOOI)")
     p.set_defaults(func=cmd_bench, argv=None)
     return parser
 

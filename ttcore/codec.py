@@ -17,11 +17,13 @@ import math
 import time
 import warnings
 from collections.abc import Callable, Mapping, Sequence
+from contextlib import nullcontext
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, DTypeLike
+from threadpoolctl import threadpool_limits
 
 from ._validate import ToleranceWarning, check_eps, check_indices, check_order
 from .btf.dataset import AXES, BTF
@@ -44,6 +46,8 @@ __all__ = [
     "parse_order",
     "tucker_ranks_for_psnr",
     "tucker_ranks_for_ratio",
+    "time_random_access",
+    "wrap",
 ]
 
 log = logging.getLogger(__name__)
@@ -443,36 +447,83 @@ def _random_texels(shape: Sequence[int], n: int, seed: int) -> np.ndarray:
     return idx
 
 
-def time_random_access(decoder: Decomposition, n: int = N_RANDOM, repeats: int = 3,
-                       seed: int = 2016, budget_s: float = 1.0) -> dict[str, float]:
+def time_random_access(decoder: Decomposition, n: int = N_RANDOM, repeats: int = 5,
+                       seed: int = 2016, budget_s: float = 1.0,
+                       threads: int | None = 1) -> dict[str, float]:
     """Time decoding ``n`` random texels with all colours (the paper's T_R).
+
+    Both methods are timed the same way: the BLAS is held to ``threads``
+    threads (default 1, as a renderer's decoding worker runs; ``None`` leaves
+    it alone), the first call is not timed (it builds caches), and the batch
+    time is the best of up to ``repeats`` runs. On a shared machine other
+    processes can only make a run slower, so the minimum is the least
+    disturbed estimate (as :mod:`timeit` advises).
 
     Returns
     -------
     dict
         ``t_random_ms``: ms per texel when the ``n`` texels are decoded in one
-        batch (median of up to ``repeats``, fewer once ``budget_s`` is spent);
+        batch (best of up to ``repeats``, fewer once ``budget_s`` is spent);
         ``t_random_single_ms``: ms per texel when texels are decoded one call
-        at a time (mean over up to 100, or as many as fit in ``budget_s``).
+        at a time (mean over up to 100, or as many as fit in ``budget_s``),
+        which includes the per-call overhead of Python; ``t_random_threads``:
+        the BLAS thread limit used (0 = not limited).
     """
     shape = decoder.shape
     idx = _random_texels(shape, n, seed)
-    decoder.fibers(_random_texels(shape, 16, seed + 1), axis=2)  # warm caches and code paths
-    batch: list[float] = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        decoder.fibers(idx, axis=2)
-        batch.append(time.perf_counter() - t0)
-        if sum(batch) > budget_s:
-            break
-    done, t0 = 0, time.perf_counter()
-    for row in idx[: min(n, 100)]:
-        decoder.fibers(row[None, :], axis=2)
-        done += 1
-        if time.perf_counter() - t0 > budget_s:
-            break
-    single = (time.perf_counter() - t0) / done
-    return {"t_random_ms": 1e3 * float(np.median(batch)) / n, "t_random_single_ms": 1e3 * single}
+    limit = threadpool_limits(limits=threads, user_api="blas") if threads else nullcontext()
+    with limit:
+        decoder.fibers(_random_texels(shape, 16, seed + 1), axis=2)  # warm caches, code paths
+        batch: list[float] = []
+        for _ in range(max(1, repeats)):
+            t0 = time.perf_counter()
+            decoder.fibers(idx, axis=2)
+            batch.append(time.perf_counter() - t0)
+            if sum(batch) > budget_s:
+                break
+        done, t0 = 0, time.perf_counter()
+        for row in idx[: min(n, 100)]:
+            decoder.fibers(row[None, :], axis=2)
+            done += 1
+            if time.perf_counter() - t0 > budget_s:
+                break
+        single = (time.perf_counter() - t0) / done
+    return {"t_random_ms": 1e3 * min(batch) / n, "t_random_single_ms": 1e3 * single,
+            "t_random_threads": int(threads or 0)}
+
+
+def wrap(btf: BTF, decomposition: Decomposition, *, order: Sequence[int] = DEFAULT_ORDER,
+         storage: Storage = "float16", settings: Mapping[str, Any] | None = None,
+         t_decompose: float = 0.0, progress: ProgressCallback | None = None
+         ) -> CompressedBTF:
+    """Store a decomposition made elsewhere (a rounded TT, say), measured as :func:`compress` does.
+
+    Parameters
+    ----------
+    btf
+        The BTF the decomposition approximates (in the axis order ``order``).
+    decomposition
+        A TT or Tucker of ``btf.data`` transposed to ``order``.
+    order
+        The mode order the decomposition was made in (default x, y, c, v, l).
+    storage
+        ``"float16"`` (balanced, as the paper stores) or ``"float32"``.
+    settings
+        Recorded as the result's ``settings``.
+    t_decompose
+        Seconds the decomposition took (recorded as ``t_decompose_s``).
+    progress
+        ``progress(fraction, message)`` for the error measurement; may cancel.
+
+    Returns
+    -------
+    CompressedBTF
+        With the same metrics as :func:`compress` (exact PSNR and error against
+        ``btf``, stored bytes, operations, T_R).
+    """
+    parsed = check_order(order, len(btf.shape))
+    return _finish(btf, decomposition, parsed, storage, dict(settings or {}), t_decompose,
+                   time.perf_counter(), progress)
 
 
 def _finish(btf: BTF, dec: Decomposition, order: Sequence[int], storage: str,

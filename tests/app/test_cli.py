@@ -165,7 +165,7 @@ def test_bench_quick():
 def test_bench_table1_writes_the_table_and_sweeps(work):
     out = work / "table1"
     obj = ok_json("bench", "table1", *TINY, "--materials", "corduroy,stone", "--out", str(out),
-                  "--sweep-eps", "0.05,0.1,0.2")
+                  "--sweep-eps", "0.05,0.1,0.2", "--sweep-ratios", "50,12")
     assert obj["suite"] == "table1" and obj["materials"] == ["corduroy", "stone"]
     for res in obj["results"]:
         assert [r["algorithm"] for r in res["rows"]] == ["N-SVD", "TT (1)", "TT (2)"]
@@ -179,6 +179,8 @@ def test_bench_table1_writes_the_table_and_sweeps(work):
         pts = list(csv.DictReader(fh))
     assert {p["method"] for p in pts} == {"tt", "tucker"}
     assert sum(p["method"] == "tt" for p in pts) == 3
+    assert {p["algorithm"] for p in pts if p["method"] == "tucker"} <= {"N-SVD 1:50",
+                                                                        "N-SVD 1:12"}
     assert json.loads((out / "table1.json").read_text())["markdown"] == obj["markdown"]
     assert not (out / "table1.partial.json").exists()      # only while a run is going
     for name in ("corduroy", "stone"):                      # the charts, as PNG and SVG
@@ -193,6 +195,7 @@ def test_bench_table1_writes_the_table_and_sweeps(work):
 
 def test_bench_table1_rejects_a_bad_sweep():
     failed(ttbtf("bench", "table1", *TINY, "--sweep-eps", "0.1,2"), 2, "--sweep-eps")
+    failed(ttbtf("bench", "table1", *TINY, "--sweep-ratios", "25,0.5"), 2, "--sweep-ratios")
 
 
 def test_synth_lists_and_writes(work):

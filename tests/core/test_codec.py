@@ -154,6 +154,45 @@ def test_compressed_btf_checks_its_metadata(btf, rng):
 def test_random_access_timing_is_reported(btf, rng):
     t = codec.time_random_access(toy_compressed(btf, rng).decoder, n=50, repeats=2)
     assert t["t_random_ms"] > 0 and t["t_random_single_ms"] > 0
+    assert t["t_random_threads"] == 1
+
+
+def test_random_access_is_timed_with_the_blas_limited(btf, rng):
+    from threadpoolctl import threadpool_info, threadpool_limits
+
+    def blas_threads() -> set[int]:
+        return {i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"}
+
+    seen: list[set[int]] = []
+
+    class Spy(ToyCP):
+        def fibers(self, indices, axis):
+            seen.append(blas_threads())
+            return super().fibers(indices, axis)
+
+    dec = Spy.random(btf.shape, 2, rng)
+    with threadpool_limits(limits=2, user_api="blas"):   # even where the env says 1
+        assert blas_threads() == {2}
+        codec.time_random_access(dec, n=20, repeats=2)
+        assert seen and all(s == {1} for s in seen)
+        assert blas_threads() == {2}                       # restored afterwards
+        seen.clear()
+        assert codec.time_random_access(dec, n=20, repeats=1,
+                                        threads=None)["t_random_threads"] == 0
+        assert seen and all(s == {2} for s in seen)
+
+
+def test_wrap_measures_a_decomposition_made_elsewhere(btf):
+    c = codec.compress(btf, "tt", eps=0.02, storage="float32")
+    rounded = c.decomposition.round(eps=0.1)
+    w = codec.wrap(btf, rounded, settings={"eps": 0.1}, t_decompose=1.5)
+    rel, p = _dense_metrics(btf, w)
+    assert w.metrics["relative_error"] == pytest.approx(rel, rel=1e-6)
+    assert w.metrics["psnr"] == pytest.approx(p, rel=1e-6)
+    assert w.metrics["t_decompose_s"] == 1.5 and w.settings == {"eps": 0.1}
+    assert w.metrics["nbytes"] == rounded.nbytes("float16") < c.decomposition.nbytes("float16")
+    with pytest.raises(ValueError, match="permutation"):
+        codec.wrap(btf, rounded, order=(0, 0, 2, 3, 4))
 
 
 # ---- compress with the real methods ----------------------------------------------------

@@ -237,10 +237,10 @@ def sweep(btf: BTF, tt_eps: Sequence[float] = DEFAULT_TT_EPS,
             t = time.perf_counter()
             r = tt0.round(eps=eps)
             t_round = time.perf_counter() - t
-            res = codec._finish(btf, r, codec.DEFAULT_ORDER, "float16",
-                                {"method": "tt", "eps": eps, "eps_svd": e0, "storage": "float16",
-                                 "order": "x,y,c,v,l", "sweep": "rounding"},
-                                t_svd + t_round, t, None)
+            res = codec.wrap(btf, r, settings={"method": "tt", "eps": eps, "eps_svd": e0,
+                                               "storage": "float16", "order": "x,y,c,v,l",
+                                               "sweep": "rounding"},
+                             t_decompose=t_svd + t_round)
             out.append(row(f"TT eps={eps:g}", res, btf.name))
             done += 1
             report(progress, 0.2 + 0.8 * done / n, f"TT sweep {done}/{len(eps_list)}")
