@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
+from matplotlib.colors import to_rgba
 from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
 
 __all__ = ["METHOD_STYLE", "SPEED_AXES", "rank_profile", "speed_accuracy", "sweep_figure",
@@ -49,7 +50,7 @@ def _finite(v: Any) -> bool:
 def speed_accuracy(ax: Any, results: Sequence[Record],
                    x: Literal["nbytes", "t_random_ms", "t_decompose_s"] = "nbytes",
                    highlight: Sequence[int] = ()) -> None:
-    """PSNR against size, T_R or T_D, one series per method (sorted along x).
+    """PSNR against size, T_R or T_D, one series per method (joined in order of size).
 
     Parameters
     ----------
@@ -73,12 +74,16 @@ def speed_accuracy(ax: Any, results: Sequence[Record],
                 and _finite(r.get(x)) and _finite(r.get("psnr")) and float(r[x]) > 0]
         if not rows:
             continue
-        rows.sort(key=lambda r: float(r[x]))
+        # Points are joined in order of size (the sweep's own parameter), so a measured
+        # time that is out of step with its neighbours shows as a kink, not a zigzag.
+        rows.sort(key=lambda r: (float(r["nbytes"]) if _finite(r.get("nbytes"))
+                                 else float(r[x])))
         st = _style(m)
         xs = [float(r[x]) for r in rows]
         ys = [float(r["psnr"]) for r in rows]
-        ax.plot(xs, ys, linestyle="-", color=st["color"], marker=st["marker"],
-                markersize=5, label=st["name"], alpha=0.9)
+        line = to_rgba(st["color"], 0.9 if x == "nbytes" else 0.35)
+        ax.plot(xs, ys, linestyle="-", color=line, marker=st["marker"], markersize=5,
+                markerfacecolor=st["color"], markeredgecolor=st["color"], label=st["name"])
         hi = [(a, b) for a, b, r in zip(xs, ys, rows, strict=True) if r.get("id") in highlight]
         if hi:
             ax.plot(*zip(*hi, strict=True), linestyle="none", marker=st["marker"],

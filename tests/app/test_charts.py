@@ -37,6 +37,17 @@ def test_speed_accuracy_draws_one_sorted_series_per_method(x):
     plt.close(fig)
 
 
+def test_speed_accuracy_joins_points_in_order_of_size_not_of_time():
+    noisy = [dict(RECORDS[0], id=k, nbytes=n, t_random_ms=t, psnr=p)
+             for k, (n, t, p) in enumerate([(1000, 0.03, 25.0), (2000, 0.01, 28.0),
+                                            (4000, 0.02, 31.0)])]
+    fig, ax = plt.subplots()
+    charts.speed_accuracy(ax, noisy, x="t_random_ms")
+    (tt,) = ax.lines
+    assert list(tt.get_xdata()) == [0.03, 0.01, 0.02] and list(tt.get_ydata()) == [25, 28, 31]
+    plt.close(fig)
+
+
 def test_speed_accuracy_rejects_unknown_axis_and_handles_no_data():
     fig, ax = plt.subplots()
     with pytest.raises(ValueError, match="x must be one of"):
