@@ -1,7 +1,9 @@
 """Peers for the Table-1 run: tensorly's TT and Tucker and teneva's TT on the same tensors.
 
 For every material of a ``ttbtf bench table1 --out DIR`` run (read from
-``DIR/table1.json``), at that run's size:
+``DIR/table1.json``), at that run's size or at ``--size N`` texels a side when the
+peers cannot handle the run's (tensorly holds float64 copies: a full-size BTF would
+need tens of GB), with the N-SVD's spatial ranks scaled by ``N / X``:
 
 * ttcore's TT-SVD at the tolerance of the N-SVD row's PSNR, tensorly's
   ``tensor_train`` at the ranks ttcore found, teneva's ``svd`` at the same tolerance;
@@ -11,7 +13,8 @@ For every material of a ``ttbtf bench table1 --out DIR`` run (read from
 Reported as time ratios (peer / ttcore) and error differences (peer - ttcore), written
 as ``DIR/peers.md`` and ``DIR/peers.json`` (docs/make_results.py includes the table).
 
-Usage: ``PYTHONPATH=. python benchmarks/bench_table1_peers.py [--results docs/results]``
+Usage: ``PYTHONPATH=. python benchmarks/bench_table1_peers.py [--results docs/results]
+[--size 64]``
 """
 
 from __future__ import annotations
@@ -50,25 +53,34 @@ def teneva_tt(material: str, size: int, eps: float) -> dict[str, Any]:
             "error": float(np.linalg.norm(rec - a) / np.linalg.norm(a))}
 
 
-def run_material(res: dict[str, Any]) -> dict[str, Any]:
-    """All contenders on one material of the Table-1 run."""
-    name, size = res["material"], res["shape"][0]
+def scaled_ranks(ranks: list[int], shape: list[int], size: int) -> list[int]:
+    """The N-SVD ranks for a ``size`` x ``size`` cut: spatial ranks scaled, the rest kept."""
+    return [max(1, min(size, round(r * size / n))) if k < 2 else int(r)
+            for k, (r, n) in enumerate(zip(ranks, shape, strict=True))]
+
+
+def run_material(res: dict[str, Any], size: int | None = None) -> dict[str, Any]:
+    """All contenders on one material of the Table-1 run (at ``size`` texels a side)."""
+    name, run_size = res["material"], res["shape"][0]
+    size = run_size if size is None else size
     nsvd = res["rows"][0]
     psnr = nsvd["psnr"]
+    ranks = scaled_ranks(list(nsvd["ranks"]), list(res["shape"]), size)
     tt = worker("tt", name, size, psnr, None, None)
     ptt = worker("tensorly-tt", name, size, psnr, tt["ranks"], None)
     ten = teneva_tt(name, size, tt["eps"])
-    tk = worker("tucker", name, size, psnr, None, nsvd["ranks"])
-    ptk = worker("tensorly-tucker", name, size, psnr, None, nsvd["ranks"])
-    return {"material": name, "shape": res["shape"], "tt": tt, "tensorly_tt": ptt,
+    tk = worker("tucker", name, size, psnr, None, ranks)
+    ptk = worker("tensorly-tucker", name, size, psnr, None, ranks)
+    return {"material": name, "shape": [size, size, *res["shape"][2:]],
+            "run_shape": res["shape"], "tucker_ranks": ranks, "tt": tt, "tensorly_tt": ptt,
             "teneva_tt": ten, "tucker": tk, "tensorly_tucker": ptk}
 
 
 def to_markdown(out: list[dict[str, Any]]) -> str:
     """One line per material: ttcore's times and errors, each peer as time ratio and error diff."""
-    lines = ["| Material | ttcore TT (s) | TT error | tensorly TT time / error diff | "
+    lines = ["| Material | Size | ttcore TT (s) | TT error | tensorly TT time / error diff | "
              "teneva TT time / error diff (ranks) | ttcore Tucker (s) | Tucker error | "
-             "tensorly Tucker time / error diff |", "|" + "---|" * 8]
+             "tensorly Tucker time / error diff |", "|" + "---|" * 9]
     for o in out:
         tt, tk = o["tt"], o["tucker"]
 
@@ -76,7 +88,7 @@ def to_markdown(out: list[dict[str, Any]]) -> str:
             return (f"{peer['seconds'] / base['seconds']:.2f}x / "
                     f"{peer['error'] - base['error']:+.2e}")
 
-        lines.append(f"| {o['material']} | {tt['seconds']:.2f} | {tt['error']:.4f} | "
+        lines.append(f"| {o['material']} | {o['shape'][0]}^2 | {tt['seconds']:.2f} | {tt['error']:.4f} | "
                      f"{vs(o['tensorly_tt'], tt)} | {vs(o['teneva_tt'], tt)} "
                      f"(max {max(o['teneva_tt']['ranks'])} vs {max(tt['ranks'])}) | "
                      f"{tk['seconds']:.2f} | {tk['error']:.4f} | "
@@ -87,11 +99,14 @@ def to_markdown(out: list[dict[str, Any]]) -> str:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--results", type=Path, default=Path("docs/results"))
+    ap.add_argument("--size", type=int, default=None,
+                    help="texels a side for the peers (default: the run's, at most 64)")
     args = ap.parse_args()
     obj = json.loads((args.results / "table1.json").read_text(encoding="utf-8"))
     out = []
     for res in obj["results"]:
-        out.append(run_material(res))
+        size = args.size if args.size is not None else min(64, res["shape"][0])
+        out.append(run_material(res, size))
         print(to_markdown(out[-1:]).splitlines()[-1], flush=True)
     md = to_markdown(out)
     (args.results / "peers.md").write_text(md + "\n", encoding="utf-8")

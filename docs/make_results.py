@@ -78,6 +78,14 @@ def claims(results: list[dict[str, Any]]) -> list[str]:
     ]
 
 
+def _ratios(obj: dict[str, Any]) -> str:
+    """The Tucker sweep's compression ratios, from the points' algorithm labels."""
+    ks = sorted({float(p["algorithm"].split("1:")[1]) for pts in obj["sweeps"].values()
+                 for p in pts if p["method"] == "tucker" and "1:" in p["algorithm"]},
+                reverse=True)
+    return ", ".join(f"{k:g}:1" for k in ks) or "no ratios"
+
+
 def render(obj: dict[str, Any], charts: list[str]) -> str:
     """RESULTS.md from the command's JSON output and the chart file names."""
     results = obj["results"]
@@ -130,11 +138,15 @@ def render(obj: dict[str, Any], charts: list[str]) -> str:
         "after the float16 cast.",
         "- **T_D**: wall time of the decomposition (for TT(1)/TT(2): the TT-SVD plus the "
         "rounding, not the search). **T_R**: ms per texel with its 3 colours, 1000 random "
-        "texels decoded in one batch (median of up to 3 repeats) from float32 copies of the "
-        "coefficients. **Operations**: sums plus products per texel, counted as the paper. "
+        "texels decoded in one batch from float32 copies of the coefficients, the BLAS held "
+        "to one thread for both methods (`ttcore.codec.time_random_access`; a renderer "
+        "decodes on one worker thread), best of 5 batches after an untimed first call (on a "
+        "shared machine other jobs only ever slow a run down). **T_R single** (in the CSV): "
+        "the same texels one call each, which adds Python's per-call overhead of some "
+        "microseconds. **Operations**: sums plus products per texel, counted as the paper. "
         "**ns / op** = T_R / operations and **GFLOP/s** = operations / T_R: how close "
-        "decoding runs to the machine's arithmetic rate (a 2-core Xeon peaks at tens of "
-        "GFLOP/s in float32).",
+        "decoding runs to the machine's arithmetic rate (float32 GEMM reaches 150-290 "
+        "GFLOP/s on both cores of this machine, about half that on one).",
         "",
         "## Table 1",
         "",
@@ -151,7 +163,7 @@ def render(obj: dict[str, Any], charts: list[str]) -> str:
         "One TT-SVD at a tight tolerance per material, rounded to each tolerance of the "
         "sweep (so a point's T_D is that TT-SVD plus its rounding: it grows slightly as the "
         "tolerance loosens, unlike a fresh TT-SVD per point, which would get faster); Tucker "
-        "ranks of the paper's shape for 200:1 ... 6:1, each a full HOSVD + 3 HOOI. Rings "
+        f"ranks of the paper's shape for {_ratios(obj)}, each a full HOSVD + 3 HOOI. Rings "
         "mark the three Table-1 rows. Raw numbers: `results/sweep_<material>.csv`; the whole "
         "run: `results/table1.json`, `results/table1.csv`.",
         "",
@@ -182,7 +194,9 @@ def main() -> None:
     peers = args.results / "peers.md"
     if peers.is_file():
         text += ("\n## Peers\n\n`PYTHONPATH=. python benchmarks/bench_table1_peers.py` on the "
-                 "same tensors: tensorly's `tensor_train` at ttcore's TT ranks, teneva's `svd` "
+                 "same materials at the size given in the table (tensorly holds float64 "
+                 "copies, so a full-size BTF is out of its reach), with the N-SVD's spatial "
+                 "ranks scaled to that size: tensorly's `tensor_train` at ttcore's TT ranks, teneva's `svd` "
                  "at the same tolerance (its own ranks), tensorly's `tucker` (HOSVD init, 3 "
                  "iterations) at the N-SVD ranks. Time ratios are peer / ttcore (above 1: "
                  "ttcore faster), error differences peer - ttcore (relative Frobenius error, "
