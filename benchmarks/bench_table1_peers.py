@@ -88,7 +88,8 @@ def to_markdown(out: list[dict[str, Any]]) -> str:
             return (f"{peer['seconds'] / base['seconds']:.2f}x / "
                     f"{peer['error'] - base['error']:+.2e}")
 
-        lines.append(f"| {o['material']} | {o['shape'][0]}^2 | {tt['seconds']:.2f} | {tt['error']:.4f} | "
+        lines.append(f"| {o['material']} | {o['shape'][0]}^2 | {tt['seconds']:.2f} | "
+                     f"{tt['error']:.4f} | "
                      f"{vs(o['tensorly_tt'], tt)} | {vs(o['teneva_tt'], tt)} "
                      f"(max {max(o['teneva_tt']['ranks'])} vs {max(tt['ranks'])}) | "
                      f"{tk['seconds']:.2f} | {tk['error']:.4f} | "

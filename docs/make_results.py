@@ -196,10 +196,10 @@ def main() -> None:
         text += ("\n## Peers\n\n`PYTHONPATH=. python benchmarks/bench_table1_peers.py` on the "
                  "same materials at the size given in the table (tensorly holds float64 "
                  "copies, so a full-size BTF is out of its reach), with the N-SVD's spatial "
-                 "ranks scaled to that size: tensorly's `tensor_train` at ttcore's TT ranks, teneva's `svd` "
-                 "at the same tolerance (its own ranks), tensorly's `tucker` (HOSVD init, 3 "
-                 "iterations) at the N-SVD ranks. Time ratios are peer / ttcore (above 1: "
-                 "ttcore faster), error differences peer - ttcore (relative Frobenius error, "
+                 "ranks scaled to that size: tensorly's `tensor_train` at ttcore's TT "
+                 "ranks, teneva's `svd` at the same tolerance (its own ranks), tensorly's "
+                 "`tucker` (HOSVD init, 3 iterations) at the N-SVD ranks. Time ratios are "
+                 "peer / ttcore (above 1: ttcore faster), error differences peer - ttcore (relative Frobenius error, "
                  "before float16 storage).\n\n" + peers.read_text(encoding="utf-8") + "\n")
     if args.notes.is_file():
         text += "\n" + args.notes.read_text(encoding="utf-8")

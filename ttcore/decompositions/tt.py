@@ -58,11 +58,22 @@ import numpy as np
 import scipy.linalg
 from numpy.typing import ArrayLike, DTypeLike
 
-from .._validate import (ToleranceWarning, check_array, check_eps, check_indices, check_memory,
-                         check_order)
+from .._validate import (
+    ToleranceWarning,
+    check_array,
+    check_eps,
+    check_indices,
+    check_memory,
+    check_order,
+)
 from ..progress import ProgressCallback, report, with_eta
-from .base import (Decomposition, balance_powers_of_two, relative_difference, symmetrize_upper,
-                   syrk_add)
+from .base import (
+    Decomposition,
+    balance_powers_of_two,
+    relative_difference,
+    symmetrize_upper,
+    syrk_add,
+)
 
 __all__ = ["TensorTrain", "tt_svd"]
 
@@ -589,7 +600,10 @@ class _Rows:
 
     def row_blocks(self, dtype: np.dtype, max_elems: int | None = None
                    ) -> Iterator[tuple[int, int, np.ndarray]]:
-        """Yield ``(r0, r1, M[r0:r1])`` as C-contiguous ``dtype`` blocks (consume before advancing)."""
+        """Yield ``(r0, r1, M[r0:r1])`` as C-contiguous ``dtype`` blocks.
+
+        Each block is a reused buffer: consume it before advancing.
+        """
         max_elems = _BLOCK_ELEMS if max_elems is None else max_elems
         t, lead = self.tensor, self.tensor.shape[:self.n_lead]
         inner, j = 1, len(lead)
@@ -638,7 +652,7 @@ class _Rows:
 
 
 class _Transposed:
-    """``M^T`` of a :class:`_Rows` for :func:`_truncate_rand` (which wants ``matmul``/``rmatmul``)."""
+    """``M^T`` of a :class:`_Rows` for :func:`_truncate_rand` (it wants ``matmul``, ``rmatmul``)."""
 
     def __init__(self, op: _Rows) -> None:
         self.op = op
