@@ -200,7 +200,8 @@ def main() -> None:
                  "ranks, teneva's `svd` at the same tolerance (its own ranks), tensorly's "
                  "`tucker` (HOSVD init, 3 iterations) at the N-SVD ranks. Time ratios are "
                  "peer / ttcore (above 1: ttcore faster), error differences peer - ttcore "
-                 "(relative Frobenius error, before float16 storage).\n\n" + peers.read_text(encoding="utf-8") + "\n")
+                 "(relative Frobenius error, before float16 storage).\n\n"
+                 + peers.read_text(encoding="utf-8") + "\n")
     if args.notes.is_file():
         text += "\n" + args.notes.read_text(encoding="utf-8")
     args.out.write_text(text.rstrip("\n") + "\n", encoding="utf-8")
