@@ -5,6 +5,11 @@ Usage::
     PYTHONPATH=. python -m ttbtf_app bench table1 --size 32 --out docs/results
     PYTHONPATH=. python docs/make_results.py [--results docs/results] [--out docs/RESULTS.md]
 
+A run split into several commands (one per group of materials, e.g. in parallel)
+is merged first: ``--merge DIR1 DIR2 ...`` reads each ``DIRk/table1.json`` and
+writes the combined ``table1.json``, ``table1.md`` and ``table1.csv`` (materials in
+the order given) into ``--results``.
+
 The table, the comparisons with the seed paper's claims and the charts come from
 ``DIR/table1.json`` (the command's output); nothing is typed in by hand except the
 explanations around them.
@@ -23,6 +28,7 @@ import matplotlib
 matplotlib.use("Agg")
 
 from ttbtf_app.charts import write_sweep_charts  # noqa: E402
+from ttcore.bench import table1 as t1  # noqa: E402
 
 #: The seed paper's Table 1 (UBO2003, 256 x 256 x 3 x 81 x 81): T_R speed-up of TT(1) and
 #: TT(2) over N-SVD, TT(1) size / N-SVD size, TT(2) PSNR gain (computed from its rows).
@@ -78,6 +84,10 @@ def claims(results: list[dict[str, Any]]) -> list[str]:
     ]
 
 
+def _shape(shape: list[int]) -> str:
+    return " x ".join(map(str, shape))
+
+
 def _ratios(obj: dict[str, Any]) -> str:
     """The Tucker sweep's compression ratios, from the points' algorithm labels."""
     ks = sorted({float(p["algorithm"].split("1:")[1]) for pts in obj["sweeps"].values()
@@ -86,8 +96,13 @@ def _ratios(obj: dict[str, Any]) -> str:
     return ", ".join(f"{k:g}:1" for k in ks) or "no ratios"
 
 
-def render(obj: dict[str, Any], charts: list[str]) -> str:
-    """RESULTS.md from the command's JSON output and the chart file names."""
+def render(obj: dict[str, Any], charts: list[str], sweeps: dict[str, Any] | None = None
+           ) -> str:
+    """RESULTS.md from the command's JSON output and the chart file names.
+
+    ``sweeps`` is the run the sweeps come from when it is not ``obj`` (a smaller size).
+    """
+    sw = obj if sweeps is None else sweeps
     results = obj["results"]
     shape = obj["shape"]
     m = obj["machine"]
@@ -109,15 +124,19 @@ def render(obj: dict[str, Any], charts: list[str]) -> str:
         "Produced by:",
         "",
         "```",
-        obj["command"],
-        "PYTHONPATH=. python docs/make_results.py",
+        *obj["command"].split("; "),
+        "PYTHONPATH=. python docs/make_results.py" + "".join(
+            f" --merge {' '.join(obj['merged_from'])}" for _ in [0] if obj.get("merged_from")),
         "```",
         "",
         f"Machine: {m['cpu']}, {m['cpus']} cores shared with other jobs (load average "
         f"{m.get('load_average')} at the end), {m['platform']}; Python {m['python']}, "
         f"numpy {m['numpy']} ({m.get('blas', '?')}, threads "
         f"{m.get('blas_threads') or 'default'}), scipy {m['scipy']}, ttbtf {m['ttbtf']}. "
-        f"The run took {obj['seconds'] / 60:.1f} min.",
+        + (f"The run took {obj['seconds'] / 60:.1f} min." if obj.get("parts", 1) == 1 else
+         f"The run was split into {obj['parts']} commands run side by side (separated by "
+         f"`;` above); they took {obj['seconds'] / 60:.1f} min wall time, "
+         f"{obj['seconds_total'] / 60:.1f} min in all."),
         "",
         "## Method",
         "",
@@ -160,10 +179,15 @@ def render(obj: dict[str, Any], charts: list[str]) -> str:
         "",
         "## Sweeps",
         "",
+        ("" if sw is obj else
+         f"> **The sweeps are at {_shape(sw['shape'])}**, not the table's size: each "
+         "Tucker point is a full HOSVD + 3 HOOI, which at full size on this shared machine "
+         "would have taken hours more per material. Produced by "
+         f"`{sw['command']}`; the rings mark that run's own Table-1 rows.\n"),
         "One TT-SVD at a tight tolerance per material, rounded to each tolerance of the "
         "sweep (so a point's T_D is that TT-SVD plus its rounding: it grows slightly as the "
         "tolerance loosens, unlike a fresh TT-SVD per point, which would get faster); Tucker "
-        f"ranks of the paper's shape for {_ratios(obj)}, each a full HOSVD + 3 HOOI. Rings "
+        f"ranks of the paper's shape for {_ratios(sw)}, each a full HOSVD + 3 HOOI. Rings "
         "mark the three Table-1 rows. Raw numbers: `results/sweep_<material>.csv`; the whole "
         "run: `results/table1.json`, `results/table1.csv`.",
         "",
@@ -174,6 +198,37 @@ def render(obj: dict[str, Any], charts: list[str]) -> str:
     return "\n".join(lines)
 
 
+def merge(parts: list[dict[str, Any]]) -> dict[str, Any]:
+    """One ``table1.json`` object from the outputs of several runs over disjoint materials."""
+    if not parts:
+        raise ValueError("nothing to merge")
+    shapes = {tuple(p["shape"]) for p in parts}
+    if len(shapes) != 1:
+        raise ValueError(f"runs of different shapes cannot be merged: {sorted(shapes)}")
+    names = [n for p in parts for n in p["materials"]]
+    if len(set(names)) != len(names):
+        raise ValueError(f"a material appears in more than one run: {names}")
+    results = [r for p in parts for r in p["results"]]
+    loads = [p["machine"].get("load_average") for p in parts]
+    machine = dict(parts[-1]["machine"], load_average=max(
+        (tuple(a) for a in loads if a), default=None))
+    return {"suite": "table1", "command": "; ".join(p["command"] for p in parts),
+            "materials": names, "shape": list(shapes.pop()), "results": results,
+            "sweeps": {k: v for p in parts for k, v in p["sweeps"].items()},
+            "machine": machine, "seconds": max(p["seconds"] for p in parts),
+            "seconds_total": sum(p["seconds"] for p in parts), "parts": len(parts),
+            "markdown": t1.to_markdown(results)}
+
+
+def write_merged(obj: dict[str, Any], out: Path) -> None:
+    """The merged run's ``table1.json``, ``.md`` and ``.csv`` in ``out``."""
+    out.mkdir(parents=True, exist_ok=True)
+    t1.write_csv(out / "table1.csv", [r for res in obj["results"] for r in res["rows"]])
+    (out / "table1.md").write_text(obj["markdown"] + "\n", encoding="utf-8")
+    (out / "table1.json").write_text(json.dumps(obj, indent=1, allow_nan=False) + "\n",
+                                     encoding="utf-8")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     here = Path(__file__).parent
@@ -181,16 +236,29 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=here / "RESULTS.md")
     ap.add_argument("--notes", type=Path, default=here / "results" / "notes.md",
                     help="hand-written discussion appended at the end (optional)")
+    ap.add_argument("--sweeps", type=Path, metavar="DIR",
+                    help="take the sweeps and charts from this run (e.g. a smaller size)")
+    ap.add_argument("--merge", type=Path, nargs="+", metavar="DIR",
+                    help="merge the table1.json of these runs into --results first")
     args = ap.parse_args()
+    if args.merge:
+        merged = merge([json.loads((d / "table1.json").read_text(encoding="utf-8"))
+                        for d in args.merge])
+        merged["merged_from"] = [d.as_posix() for d in args.merge]
+        write_merged(merged, args.results)
     obj = json.loads((args.results / "table1.json").read_text(encoding="utf-8"))
+    sw = (obj if args.sweeps is None else
+          json.loads((args.sweeps / "table1.json").read_text(encoding="utf-8")))
     charts = []
-    for res in obj["results"]:
+    for res in sw["results"]:
         name = res["material"]
         stem = args.results / f"sweep_{name}"
-        write_sweep_charts(stem, obj["sweeps"].get(name, []), res["rows"],
-                           title=f"{name} {' x '.join(map(str, res['shape']))}")
+        if sw is not obj:               # keep the raw sweep numbers beside the charts
+            t1.write_csv(stem.with_suffix(".csv"), sw["sweeps"].get(name, []))
+        write_sweep_charts(stem, sw["sweeps"].get(name, []), res["rows"],
+                           title=f"{name} {_shape(res['shape'])}")
         charts.append((name, stem.with_suffix(".png").relative_to(args.out.parent).as_posix()))
-    text = render(obj, charts)
+    text = render(obj, charts, None if sw is obj else sw)
     peers = args.results / "peers.md"
     if peers.is_file():
         text += ("\n## Peers\n\n`PYTHONPATH=. python benchmarks/bench_table1_peers.py` on the "
