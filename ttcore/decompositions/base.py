@@ -150,6 +150,36 @@ class Decomposition(abc.ABC):
             ``(M, shape[axis])`` values.
         """
 
+    def grouped_fibers(self, indices: ArrayLike, axis: int, by: Sequence[int]) -> np.ndarray:
+        """:meth:`fibers` for a batch whose queries share indices on the axes ``by``.
+
+        A renderer asks for many texels seen under a few hundred (view, light)
+        pairs: ``by=(3, 4)`` says so, and a decoder may then contract what the
+        queries of one group share once per distinct index combination instead
+        of once per query. The values are those of :meth:`fibers` (to rounding),
+        in the order of ``indices``.
+
+        The base implementation is :meth:`fibers` itself: right for a tensor
+        train, whose batch access already gathers shared prefix and suffix
+        products and multiplies once per distinct index of the cores between.
+        :class:`~ttcore.Tucker` overrides it.
+
+        Parameters
+        ----------
+        indices
+            ``(M, N)`` integer array; the entry at ``axis`` is ignored.
+        axis
+            The axis that is kept whole.
+        by
+            Axes (not ``axis``) whose indices many queries share.
+
+        Returns
+        -------
+        numpy.ndarray
+            ``(M, shape[axis])`` values.
+        """
+        return self.fibers(indices, axis)
+
     @abc.abstractmethod
     def slice(self, fixed: Mapping[int, int]) -> np.ndarray:
         """Decode the sub-tensor with the axes in ``fixed`` held at given indices.

@@ -944,6 +944,44 @@ class Tucker(Decomposition):
         out.storage_error = float(meta.get("storage_error") or 0.0)
         return out
 
+    # ---- grouped random access (rendering) ----
+
+    def grouped_fibers(self, indices: ArrayLike, axis: int, by: Sequence[int]) -> np.ndarray:
+        """:meth:`fibers` contracting the modes ``by`` once per distinct index (a trie).
+
+        For a rendered frame (``by=(3, 4)``: texels under a few hundred (view,
+        light) pairs) the core meets the shared view and light rows once per
+        distinct view and pair, then only ``R_x R_y R_c`` multiply-adds per texel
+        remain instead of the whole core. The order of ``by`` is chosen by a cost
+        model; when grouping would not pay, this is :meth:`fibers`.
+        See :func:`ttcore.decompositions._grouped.tucker_grouped_fibers`.
+        """
+        from ._grouped import best_order, tucker_grouped_fibers
+
+        if not 0 <= axis < self.ndim:
+            raise ValueError(f"axis must be in 0..{self.ndim - 1}, got {axis}")
+        groups = [int(a) for a in by]
+        if len(set(groups)) != len(groups) or any(
+                not 0 <= a < self.ndim or a == axis for a in groups):
+            raise ValueError(f"by must name distinct axes other than {axis} in "
+                             f"0..{self.ndim - 1}, got {list(by)}")
+        idx = np.array(indices, copy=True)
+        if idx.ndim == 1 and idx.shape[0] == self.ndim:
+            idx = idx[None, :]
+        if idx.ndim == 2 and idx.shape[1] == self.ndim:
+            idx[:, axis] = 0
+        idx = check_indices(idx, self.shape)
+        order, cost = best_order(self.ranks, idx, axis, groups)
+        if not groups or cost >= idx.shape[0] * float(self.core.size):
+            return self.fibers(idx, axis)
+        key = ("grouped",)
+        if key not in self._cache:
+            dt = self._compute_dtype()
+            self._cache[key] = (np.asarray(self.core, dtype=dt),
+                                [np.ascontiguousarray(f, dtype=dt) for f in self.factors])
+        core, factors = self._cache[key]
+        return tucker_grouped_fibers(core, factors, idx, axis, order)
+
 
 def _inner(a: Tucker, b: Tucker) -> float:
     """``<A, B>`` of two Tucker tensors of equal shape, in float64, without decoding them."""

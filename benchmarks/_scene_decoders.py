@@ -1,0 +1,81 @@
+"""The two decoders bench_scene.py renders with: TT and Tucker (N-SVD) at matched PSNR.
+
+Compressing the full 256 x 256 x 3 x 81 x 81 material takes minutes per method, so
+the compressed files are kept in ``$TTBTF_CACHE_DIR/scene-bench/`` and reused; delete
+that folder to recompute. The material itself comes from ``ttcore.btf.synthetic``
+(cached there too).
+
+Run alone to (re)build: ``PYTHONPATH=. python benchmarks/_scene_decoders.py [--size 256]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import time
+
+import ttcore
+from ttcore import codec
+from ttcore import format as tformat
+from ttcore.btf import _cache
+
+log = logging.getLogger("bench_scene")
+
+MATERIAL = "corduroy"
+
+
+def material(size: int) -> ttcore.btf.BTF:
+    """The synthetic material at ``size`` texels (a crop of the cached 256 one when smaller)."""
+    from ttcore.btf import synthetic
+
+    if size <= 256:
+        btf = synthetic(MATERIAL, size=256)
+        return btf if size == 256 else btf.crop(x=slice(0, size), y=slice(0, size))
+    return synthetic(MATERIAL, size=size)
+
+
+def decoders(size: int = 256, eps: float = 0.05, rebuild: bool = False
+             ) -> tuple[codec.CompressedBTF, codec.CompressedBTF, dict[str, float]]:
+    """TT at ``eps`` and Tucker at the TT's PSNR (cached); plus seconds spent building."""
+    folder = _cache.cache_dir() / "scene-bench"
+    folder.mkdir(parents=True, exist_ok=True)
+    stem = f"{MATERIAL}-{size}-eps{eps:g}"
+    p_tt, p_tk = folder / f"{stem}-tt.ttbtf", folder / f"{stem}-tucker.ttbtf"
+    spent: dict[str, float] = {}
+    btf = None
+    if p_tt.exists() and not rebuild:
+        tt = tformat.load(p_tt)
+    else:
+        btf = material(size)
+        t0 = time.perf_counter()
+        tt = codec.compress(btf, "tt", eps=eps)
+        spent["tt_s"] = time.perf_counter() - t0
+        tformat.save(p_tt, tt)
+        log.info("TT: %.1f dB, %s, %.0f s", tt.metrics["psnr"], tt.ranks, spent["tt_s"])
+    if p_tk.exists() and not rebuild:
+        tk = tformat.load(p_tk)
+    else:
+        btf = btf if btf is not None else material(size)
+        t0 = time.perf_counter()
+        ranks = codec.tucker_ranks_for_psnr(btf, psnr=float(tt.metrics["psnr"]))
+        tk = codec.compress(btf, "tucker", ranks=ranks)
+        spent["tucker_s"] = time.perf_counter() - t0
+        tformat.save(p_tk, tk)
+        log.info("Tucker: %.1f dB, %s, %.0f s", tk.metrics["psnr"], tk.ranks,
+                 spent["tucker_s"])
+    return tt, tk, spent
+
+
+
+if __name__ == "__main__":
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--size", type=int, default=256)
+    ap.add_argument("--eps", type=float, default=0.05)
+    ap.add_argument("--rebuild", action="store_true")
+    a = ap.parse_args()
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")
+    tt, tk, spent = decoders(a.size, a.eps, a.rebuild)
+    for c in (tt, tk):
+        m = c.metrics
+        log.info("%s ranks %s psnr %.2f dB nbytes %d", c.method, c.ranks, m["psnr"], m["nbytes"])
+    log.info("built in %s", spent)

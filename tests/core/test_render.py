@@ -1,0 +1,220 @@
+"""ttcore.render: texture-space rendering that decodes only what a frame shows."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ttcore import render as R
+from ttcore.btf import bonn81
+from ttcore.decompositions import TensorTrain, Tucker
+
+D81 = bonn81()
+SHAPE = (8, 8, 3, 81, 81)
+
+
+def _tt(seed: int = 0) -> TensorTrain:
+    rng = np.random.default_rng(seed)
+    r = [1, 4, 5, 6, 4, 1]
+    return TensorTrain([rng.standard_normal((r[k], SHAPE[k], r[k + 1])).astype(np.float32)
+                        for k in range(5)])
+
+
+def _tucker(seed: int = 1) -> Tucker:
+    rng = np.random.default_rng(seed)
+    ranks = (4, 4, 3, 5, 5)
+    return Tucker(rng.standard_normal(ranks).astype(np.float32),
+                  [rng.standard_normal((s, q)).astype(np.float32)
+                   for s, q in zip(SHAPE, ranks, strict=True)])
+
+
+def _ortho(direction: np.ndarray, scale: float = 2.0) -> R.Camera:
+    """An orthographic camera looking along -direction at the origin (a distant camera)."""
+    up = (0.0, 1.0, 0.0) if abs(direction[2]) > 0.99 else (0.0, 0.0, 1.0)
+    return R.Camera(position=tuple(5 * direction), up=up, parallel=True, parallel_scale=scale)
+
+
+def _as_atlas(xyc: np.ndarray) -> np.ndarray:
+    """(X, Y, C) BTF slice -> the atlas orientation of a one-tile plane (rows = y upwards)."""
+    return xyc.transpose(1, 0, 2)[::-1]
+
+
+@pytest.fixture(scope="module")
+def plane() -> R.Surface:
+    return R.bake_mesh(R.builtin_mesh("plane"), (8, 8), (8, 8))
+
+
+# ---- the issue's first "must show": a plane at sampled directions is the decoded slice ----
+
+@pytest.mark.parametrize("v, l", [(0, 0), (10, 40), (60, 70), (3, 80), (57, 33)])
+def test_plane_at_sampled_directions_reproduces_the_slice(plane, v, l):  # noqa: E741
+    cam, light = _ortho(D81.vectors[v]), R.Light(direction=tuple(D81.vectors[l]))
+    p = R.plan(plane, cam, light, D81, D81, mode="nearest")
+    # every texel is asked once, at exactly (v, l)
+    assert p.queries.shape[0] == 64
+    assert (p.queries[:, 3] == v).all() and (p.queries[:, 4] == l).all()
+    # the dense original: bit-for-bit
+    data = np.random.default_rng(v * 81 + l).integers(0, 256, SHAPE).astype(np.uint8)
+    orig = R.render(plane, data, cam, light, D81, D81, frame_plan=p)
+    np.testing.assert_array_equal(orig.image, _as_atlas(data[:, :, :, v, l].astype(np.float32)))
+    # decoders: their own slice, up to float32 rounding of another contraction order
+    for dec in (_tt(), _tucker()):
+        f = R.render(plane, dec, cam, light, D81, D81, frame_plan=p)
+        ref = _as_atlas(dec.slice({3: v, 4: l}))
+        np.testing.assert_allclose(f.image, ref, rtol=0, atol=1e-5 * np.abs(ref).max())
+
+
+def test_atlas_texel_of_a_plane_is_the_btf_texel_under_it(plane):
+    x, y = plane.texel[:, 0], plane.texel[:, 1]
+    rows, cols = np.divmod(plane.atlas, 8)
+    np.testing.assert_array_equal(x, cols)
+    np.testing.assert_array_equal(y, 7 - rows)
+    np.testing.assert_allclose(plane.tangent, [[1, 0, 0]] * 64)
+    np.testing.assert_allclose(plane.bitangent, [[0, 1, 0]] * 64)
+    np.testing.assert_allclose(plane.normal, [[0, 0, 1]] * 64)
+
+
+# ---- the second: only visible texels are decoded ----------------------------------------
+
+class _Counting:
+    """Wraps a decoder's grouped_fibers and records every query row it is asked for."""
+
+    def __init__(self, dec):
+        self.dec, self.rows = dec, []
+        inner = dec.grouped_fibers
+
+        def spy(indices, axis, by):
+            self.rows.append(np.array(indices))
+            return inner(indices, axis, by)
+
+        dec.grouped_fibers = spy
+
+
+def test_sphere_from_one_side_decodes_about_half_its_texels():
+    mesh = R.builtin_mesh("sphere")
+    surf = R.bake_mesh(mesh, (64, 64), (8, 8), repeat=(1, 1))
+    assert len(surf) == 64 * 64  # the atlas covers the sphere once
+    dec = _tt()
+    spy = _Counting(dec)
+    cam = R.Camera(position=(0.0, -4.0, 0.0), up=(0, 0, 1), parallel=True, parallel_scale=1.0)
+    light = R.Light(direction=(0.0, -1.0, 0.0))  # the light beside the camera: all seen lit
+    f = R.render(surf, dec, cam, light, D81, D81)
+    asked = np.concatenate(spy.rows)
+    assert asked.shape[0] == f.texels == f.plan.queries.shape[0]
+    seen = f.plan.stats["texels_visible"]
+    assert 0.45 < seen / len(surf) < 0.56, seen / len(surf)
+    # every texel decoded faces the camera (within the silhouette allowance)
+    vis = np.isin(surf.atlas, f.plan.visible)
+    assert (surf.normal[vis] @ np.array([0.0, -1.0, 0.0]) > -0.05).all()
+    assert (surf.normal[~vis] @ np.array([0.0, -1.0, 0.0]) <= -0.05).all()
+    # hidden texels are never asked for: at most one query per visible texel here
+    assert asked.shape[0] <= seen
+
+
+def test_texels_outside_the_view_are_not_decoded(plane):
+    # a perspective camera close above one corner sees only part of the plane
+    cam = R.Camera(position=(0.25, 0.25, 0.3), focal_point=(0.25, 0.25, 0.0), up=(0, 1, 0),
+                   view_angle=40.0)
+    p = R.plan(plane, cam, R.Light(), D81, D81)
+    assert 0 < p.stats["texels_visible"] < 64 / 2
+    centres = plane.position[np.isin(plane.atlas, p.visible)]
+    assert (np.abs(centres[:, :2] - 0.25) < 0.2).all()
+
+
+# ---- beyond 75 degrees, below the horizon, interpolation ----------------------------------
+
+def test_grazing_light_fades_and_clamp_keeps_the_75_degree_sample(plane):
+    data = np.full(SHAPE, 200, np.uint8)
+    cam = _ortho(D81.vectors[0])
+    th = np.radians(85.0)
+    light = R.Light(direction=(np.sin(th), 0.0, np.cos(th)))
+    fade = R.render(plane, data, cam, light, D81, D81, beyond="fade", encoding="srgb8")
+    factor = (np.cos(th) / np.cos(np.radians(75))) ** (1 / 2.2)
+    np.testing.assert_allclose(fade.image, 200 * factor, rtol=1e-5)
+    assert (D81.theta[fade.plan.queries[:, 4]] == 75).all()
+    clamp = R.render(plane, data, cam, light, D81, D81, beyond="clamp")
+    np.testing.assert_allclose(clamp.image, 200.0)
+    lin = R.render(plane, data, cam, light, D81, D81, beyond="fade", encoding="linear")
+    np.testing.assert_allclose(lin.image, 200 * np.cos(th) / np.cos(np.radians(75)), rtol=1e-5)
+
+
+def test_light_below_the_horizon_is_black_and_not_decoded(plane):
+    data = np.full(SHAPE, 200, np.uint8)
+    f = R.render(plane, data, _ortho(D81.vectors[0]), R.Light(direction=(0.3, 0, -1)), D81, D81)
+    assert f.texels == 0 and f.plan.stats["texels_visible"] == 64
+    np.testing.assert_array_equal(f.image, 0.0)
+
+
+def test_interpolated_mode_blends_with_weights_summing_to_one(plane):
+    rng = np.random.default_rng(3)
+    data = np.broadcast_to(rng.integers(0, 256, (8, 8, 3, 1, 1)), SHAPE).astype(np.uint8)
+    cam = R.Camera(position=(0.4, 0.3, 2.0), up=(0, 1, 0))  # perspective: views vary per texel
+    light = R.Light(position=(-0.6, 0.2, 0.8))  # point light: lights vary too
+    f = R.render(plane, data, cam, light, D81, D81, mode="interpolated", k=3)
+    # a material constant over directions comes out unchanged: the blend weights sum to one
+    np.testing.assert_allclose(f.image, _as_atlas(data[:, :, :, 0, 0].astype(np.float32)),
+                               rtol=1e-5)
+    assert f.plan.queries.shape[0] > 64  # several (v, l) per texel were asked
+    near = R.plan(plane, cam, light, D81, D81, mode="nearest")
+    assert near.queries.shape[0] == 64
+
+
+def test_queries_are_grouped_by_direction_pair(plane):
+    cam = R.Camera(position=(0.4, 0.3, 1.0), up=(0, 1, 0), view_angle=80)
+    p = R.plan(plane, cam, R.Light(position=(-0.6, 0.2, 0.8)), D81, D81, mode="interpolated")
+    key = p.queries[:, 3] * 81 + p.queries[:, 4]
+    assert (np.diff(key) >= 0).all()  # sorted by (v, l)
+    assert len(np.unique(key)) == p.stats["pairs"] > 1
+    assert len(np.unique(p.queries, axis=0)) == len(p.queries)  # no query asked twice
+
+
+def test_bake_refuses_bad_input():
+    m = R.builtin_mesh("plane")
+    with pytest.raises(ValueError, match=r"texture coordinates must lie in \[0, 1\]"):
+        R.bake(m.points, m.triangles, m.uv * 2, (8, 8), (8, 8))
+    with pytest.raises(ValueError, match="triangles must be"):
+        R.bake(m.points, m.triangles.astype(float), m.uv, (8, 8), (8, 8))
+    with pytest.raises(ValueError, match="unknown mesh"):
+        R.builtin_mesh("torus")
+    with pytest.raises(ValueError, match="mode must be"):
+        R.plan(R.bake_mesh(m, (4, 4), (8, 8)), _ortho(D81.vectors[0]), R.Light(), D81, D81,
+               mode="bilinear")  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize("name", R.MESHES)
+def test_builtin_meshes_bake_to_right_handed_outward_frames(name):
+    s = R.bake_mesh(R.builtin_mesh(name), (64, 64), (8, 8))
+    assert len(s) > 0.9 * 64 * 64
+    np.testing.assert_allclose(np.cross(s.tangent, s.bitangent), s.normal, atol=1e-9)
+    if name in ("sphere", "cylinder"):
+        radial = s.position.copy()
+        if name == "cylinder":
+            radial[:, 2] = 0
+        assert (np.sum(radial * s.normal, axis=1) > 0).all()  # outward
+
+
+# ---- Decomposition.grouped_fibers -------------------------------------------------------
+
+def _shared_queries(n: int, pairs: int, seed: int = 5) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    vl = rng.integers(0, 81, (pairs, 2))[rng.integers(0, pairs, n)]
+    return np.column_stack([rng.integers(0, 8, (n, 2)), np.zeros(n, int), vl])
+
+
+@pytest.mark.parametrize("by", [(3, 4), (4, 3), (3,), (0, 1), (0, 3, 4)])
+def test_tucker_grouped_fibers_equal_fibers(by):
+    tk = _tucker()
+    idx = _shared_queries(500, 12)
+    ref = tk.fibers(idx, axis=2)
+    np.testing.assert_allclose(tk.grouped_fibers(idx, axis=2, by=by), ref,
+                               atol=1e-5 * np.abs(ref).max())
+
+
+def test_grouped_fibers_default_is_fibers_and_arguments_are_checked():
+    tt, tk = _tt(), _tucker()
+    idx = _shared_queries(50, 3)
+    np.testing.assert_array_equal(tt.grouped_fibers(idx, 2, (3, 4)), tt.fibers(idx, 2))
+    with pytest.raises(ValueError, match="by must name distinct axes"):
+        tk.grouped_fibers(idx, 2, (2, 3))
+    with pytest.raises(IndexError):
+        tk.grouped_fibers(idx + [[0, 0, 0, 81, 0]], 2, (3, 4))
