@@ -1,4 +1,4 @@
-"""The two decoders bench_scene.py renders with: TT and Tucker (N-SVD) at matched PSNR.
+"""The two decoders bench_scene.py renders with: Tucker (N-SVD) and TT at matched PSNR.
 
 Compressing the full 256 x 256 x 3 x 81 x 81 material takes minutes per method, so
 the compressed files are kept in ``$TTBTF_CACHE_DIR/scene-bench/`` and reused; delete
@@ -34,47 +34,59 @@ def material(size: int) -> ttcore.btf.BTF:
     return synthetic(MATERIAL, size=size)
 
 
-def decoders(size: int = 256, eps: float = 0.05, rebuild: bool = False
+#: The paper's N-SVD setting for 256 x 256 materials (Table 1).
+PAPER_RANKS = (96, 96, 3, 30, 30)
+
+
+def tucker_ranks(size: int) -> tuple[int, ...]:
+    """The paper's ranks, the spatial ones scaled to a ``size`` x ``size`` crop."""
+    r = max(4, round(PAPER_RANKS[0] * size / 256))
+    return (r, r, *PAPER_RANKS[2:])
+
+
+def decoders(size: int = 256, rebuild: bool = False
              ) -> tuple[codec.CompressedBTF, codec.CompressedBTF, dict[str, float]]:
-    """TT at ``eps`` and Tucker at the TT's PSNR (cached); plus seconds spent building."""
+    """Tucker at the paper's ranks and TT at the Tucker's error (cached); seconds spent.
+
+    The TT-SVD error is exact and lands just under its tolerance, so a TT at
+    ``eps`` = the Tucker's relative error has (almost exactly) the Tucker's PSNR.
+    """
     folder = _cache.cache_dir() / "scene-bench"
     folder.mkdir(parents=True, exist_ok=True)
-    stem = f"{MATERIAL}-{size}-eps{eps:g}"
+    ranks = tucker_ranks(size)
+    stem = f"{MATERIAL}-{size}-" + "x".join(map(str, ranks))
     p_tt, p_tk = folder / f"{stem}-tt.ttbtf", folder / f"{stem}-tucker.ttbtf"
     spent: dict[str, float] = {}
     btf = None
-    if p_tt.exists() and not rebuild:
-        tt = tformat.load(p_tt)
-    else:
-        btf = material(size)
-        t0 = time.perf_counter()
-        tt = codec.compress(btf, "tt", eps=eps)
-        spent["tt_s"] = time.perf_counter() - t0
-        tformat.save(p_tt, tt)
-        log.info("TT: %.1f dB, %s, %.0f s", tt.metrics["psnr"], tt.ranks, spent["tt_s"])
     if p_tk.exists() and not rebuild:
         tk = tformat.load(p_tk)
     else:
-        btf = btf if btf is not None else material(size)
+        btf = material(size)
         t0 = time.perf_counter()
-        ranks = codec.tucker_ranks_for_psnr(btf, psnr=float(tt.metrics["psnr"]))
         tk = codec.compress(btf, "tucker", ranks=ranks)
         spent["tucker_s"] = time.perf_counter() - t0
         tformat.save(p_tk, tk)
-        log.info("Tucker: %.1f dB, %s, %.0f s", tk.metrics["psnr"], tk.ranks,
+        log.info("Tucker: %.2f dB, %s, %.0f s", tk.metrics["psnr"], tk.ranks,
                  spent["tucker_s"])
+    if p_tt.exists() and not rebuild:
+        tt = tformat.load(p_tt)
+    else:
+        btf = btf if btf is not None else material(size)
+        t0 = time.perf_counter()
+        tt = codec.compress(btf, "tt", eps=float(tk.metrics["relative_error"]))
+        spent["tt_s"] = time.perf_counter() - t0
+        tformat.save(p_tt, tt)
+        log.info("TT: %.2f dB, %s, %.0f s", tt.metrics["psnr"], tt.ranks, spent["tt_s"])
     return tt, tk, spent
-
 
 
 if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--size", type=int, default=256)
-    ap.add_argument("--eps", type=float, default=0.05)
     ap.add_argument("--rebuild", action="store_true")
     a = ap.parse_args()
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")
-    tt, tk, spent = decoders(a.size, a.eps, a.rebuild)
+    tt, tk, spent = decoders(a.size, a.rebuild)
     for c in (tt, tk):
         m = c.metrics
         log.info("%s ranks %s psnr %.2f dB nbytes %d", c.method, c.ranks, m["psnr"], m["nbytes"])

@@ -480,10 +480,11 @@ class Plan:
     stats: dict[str, float] = field(default_factory=dict)
 
 
-def _map(dirs: Directions, local: NDArray[np.float64], mode: Mode, k: int, sharpness: float
+def _map(dirs: Directions, local: NDArray[np.floating], mode: Mode, k: int, sharpness: float
          ) -> tuple[NDArray[np.intp], NDArray[np.float64]]:
-    if mode == "nearest":
-        return dirs.nearest(local).reshape(-1, 1), np.ones((local.shape[0], 1))
+    if mode == "nearest":  # Directions.nearest in float32: the same choice, half the traffic
+        cos = local.astype(np.float32) @ dirs.vectors.T.astype(np.float32)
+        return np.argmax(cos, axis=1).reshape(-1, 1), np.ones((local.shape[0], 1))
     return dirs.nearest_k(local, k, sharpness=sharpness)
 
 
@@ -526,12 +527,12 @@ def plan(surface: Surface, camera: Camera, light: Light, views: Directions,
     t0 = time.perf_counter()
     pos = surface.position
     wv = camera.to_surface(pos)
-    cos_v = np.sum(wv * surface.normal, axis=1)
+    cos_v = np.einsum("ij,ij->i", wv, surface.normal)
     vis = np.flatnonzero((cos_v > -horizon) & camera.in_view(pos))
     frame = (surface.tangent[vis], surface.bitangent[vis], surface.normal[vis])
 
     def local(w: NDArray[np.float64]) -> NDArray[np.float64]:
-        return np.stack([np.sum(w * e, axis=1) for e in frame], axis=1)
+        return np.stack([np.einsum("ij,ij->i", w, e) for e in frame], axis=1)
 
     lv = local(wv[vis])
     lv[:, 2] = np.maximum(lv[:, 2], 1e-6)  # a view just past the horizon is clamped

@@ -443,3 +443,117 @@ def test_nan_and_noise_btfs_give_clear_messages_and_write_nothing(qtbot, window,
     row = next(r for r in window.jobs_panel.rows if r.job is job)
     assert "does not compress" in row.status.text()
     assert set(tmp_path.rglob("*")) == before  # compressing writes no file by itself
+
+
+# ---- scene mode (issue 9) ------------------------------------------------------------------
+
+def _scene_on(qtbot, w) -> dict:
+    w.texture_combo.setCurrentIndex(w.texture_combo.findData(128))  # small atlases: quick
+    with qtbot.waitSignal(w.frame_shown, timeout=TIMEOUT):
+        qtbot.mouseClick(w.scene_check, Qt.MouseButton.LeftButton)
+    assert w.scene.scene_mode and w.scene_check.isChecked()
+    return w.last_scene_frame
+
+
+def test_scene_mode_renders_per_texel_in_a_worker_and_follows_light_and_camera(
+        qtbot, loaded, monkeypatch, tmp_path):
+    import threading
+
+    from ttbtf_app import session
+
+    w = loaded
+    threads = []
+    real = session.SceneRenderer.frame
+
+    def spy(self, *a, **k):
+        threads.append(threading.current_thread())
+        return real(self, *a, **k)
+
+    monkeypatch.setattr(session.SceneRenderer, "frame", spy)
+    w.mesh_combo.setCurrentIndex(w.mesh_combo.findData("sphere"))
+    frame = _scene_on(qtbot, w)
+    assert threads and all(t is not threading.main_thread() for t in threads)
+    tex = w.scene.texture_image("original")
+    assert tex.shape[:2] == frame["atlas"]  # the atlas, not a slice
+    st = frame["stats"]["original"]
+    assert 0 < st["texels"] < frame["atlas"][0] * frame["atlas"][1]  # only the visible part
+    assert "texels decoded" in frame["captions"]["original"]
+    assert w.scene.slot_image("original").std() > 2
+    # the light moves: Alt+Right turns it 15 degrees and a new frame shows
+    az = w.light()[0]
+    with qtbot.waitActive(w):
+        w.activateWindow()
+    with qtbot.waitSignal(w.frame_shown, timeout=TIMEOUT):
+        qtbot.keyClick(w.table, Qt.Key.Key_Right, Qt.KeyboardModifier.AltModifier)
+    assert w.light()[0] == (az + 15) % 360
+    assert not np.array_equal(w.scene.texture_image("original"), tex)
+    # the camera orbits: a new frame shows other texels
+    visible = frame["stats"]["plan"]["texels_visible"]
+    with qtbot.waitSignal(w.frame_shown, timeout=TIMEOUT):
+        w.scene.plotter.camera.Azimuth(90)
+    assert w.last_scene_frame is not frame
+    assert w.last_scene_frame["stats"]["plan"]["texels_visible"] != visible or not \
+        np.array_equal(w.scene.texture_image("original"), tex)
+    # interpolated mode asks for more (texel, view, light) triples than nearest
+    n_near = w.last_scene_frame["stats"]["original"]["texels"]
+    with qtbot.waitSignal(w.frame_shown, timeout=TIMEOUT):
+        w.scene_mode_combo.setCurrentIndex(w.scene_mode_combo.findData("interpolated"))
+    assert w.last_scene_frame["stats"]["original"]["texels"] > n_near
+    # a user's mesh file: refused without texture coordinates, rendered with them
+    import pyvista as pv
+
+    mesh = pv.Sphere(theta_resolution=24, phi_resolution=12).texture_map_to_sphere(
+        prevent_seam=False)
+    good, bare = tmp_path / "ball.vtp", tmp_path / "bare.vtp"
+    mesh.save(good)
+    pv.Sphere().save(bare)
+    monkeypatch.setattr(dialogs, "get_open_path", lambda *a, **k: str(bare))
+    assert not w.load_mesh()
+    assert "no texture coordinates" in w.errors[-1][1]
+    with qtbot.waitSignal(w.frame_shown, timeout=TIMEOUT):
+        assert w.load_mesh(str(good))
+    assert w.mesh_combo.currentText() == "ball.vtp"
+    assert w.last_scene_frame["stats"]["original"]["texels"] > 0
+    assert w.scene.slot_image("original").std() > 2
+    # back to slices: the pickers drive the view again
+    with qtbot.waitSignal(w.frame_shown, timeout=TIMEOUT):
+        qtbot.mouseClick(w.scene_check, Qt.MouseButton.LeftButton)
+    assert not w.scene.scene_mode and w.light_picker.isEnabled()
+    assert w.scene.texture_image("original").shape[:2] == (SIZE, SIZE)
+
+
+def test_newer_scene_requests_supersede_a_frame_in_flight(qtbot, loaded, monkeypatch):
+    import threading
+
+    from ttbtf_app import session
+
+    w = loaded
+    _scene_on(qtbot, w)
+    entered, release = threading.Event(), threading.Event()
+    lights = []
+    real = session.SceneRenderer.frame
+
+    def slow(self, mesh, key, sources, current, camera, light, *a, **k):
+        lights.append(light.direction)
+        if len(lights) == 1:
+            entered.set()
+            release.wait(30)
+        return real(self, mesh, key, sources, current, camera, light, *a, **k)
+
+    monkeypatch.setattr(session.SceneRenderer, "frame", slow)
+    dropped = w._scene_task.dropped_count
+    w.set_light(10, 20)
+    w.request_scene_frame()
+    qtbot.waitUntil(entered.is_set, timeout=TIMEOUT)
+    for az in range(20, 200, 20):  # the user keeps dragging the light
+        w.set_light(az, 30)
+        w.request_scene_frame()
+    with qtbot.waitSignal(w.frame_shown, timeout=TIMEOUT):
+        release.set()
+    qtbot.waitUntil(lambda: not w._scene_task.busy, timeout=TIMEOUT)
+    # the frame in flight was dropped; of the ten requests made meanwhile only the last ran
+    assert w._scene_task.dropped_count >= dropped + 1
+    assert len(lights) == 2
+    from ttcore.render import Light
+
+    assert np.allclose(lights[-1], Light.from_angles(180, 30).direction)

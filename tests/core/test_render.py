@@ -210,11 +210,27 @@ def test_tucker_grouped_fibers_equal_fibers(by):
                                atol=1e-5 * np.abs(ref).max())
 
 
-def test_grouped_fibers_default_is_fibers_and_arguments_are_checked():
+def test_grouped_fibers_arguments_are_checked():
     tt, tk = _tt(), _tucker()
     idx = _shared_queries(50, 3)
-    np.testing.assert_array_equal(tt.grouped_fibers(idx, 2, (3, 4)), tt.fibers(idx, 2))
-    with pytest.raises(ValueError, match="by must name distinct axes"):
-        tk.grouped_fibers(idx, 2, (2, 3))
+    for dec in (tt, tk):
+        with pytest.raises(ValueError, match="by must name distinct axes"):
+            dec.grouped_fibers(idx, 2, (2, 3))
     with pytest.raises(IndexError):
         tk.grouped_fibers(idx + [[0, 0, 0, 81, 0]], 2, (3, 4))
+
+
+@pytest.mark.parametrize("order", [(0, 1, 2, 3, 4), (3, 4, 2, 0, 1), (4, 3, 2, 1, 0),
+                                   (0, 3, 2, 4, 1)])
+def test_tt_grouped_fibers_equal_fibers_in_any_mode_order(order):
+    rng = np.random.default_rng(7)
+    r = [1, 4, 6, 5, 3, 1]
+    dims = [SHAPE[a] for a in order]
+    tt = TensorTrain([rng.standard_normal((r[k], dims[k], r[k + 1])).astype(np.float32)
+                      for k in range(5)], order=order)
+    idx = _shared_queries(400, 9)
+    ref = tt.fibers(idx, axis=2)
+    got = tt.grouped_fibers(idx, axis=2, by=(3, 4))
+    np.testing.assert_allclose(got, ref, atol=1e-5 * np.abs(ref).max())
+    few = _shared_queries(20, 20)  # hardly any sharing: plain fibres
+    np.testing.assert_allclose(tt.grouped_fibers(few, 2, (3, 4)), tt.fibers(few, 2), rtol=1e-6)

@@ -22,7 +22,7 @@ from superqt.utils import GeneratorWorker, WorkerBase, create_worker
 
 from ttcore import Cancelled
 
-__all__ = ["Job", "JobManager", "Task"]
+__all__ = ["Job", "JobManager", "LatestTask", "Task"]
 
 log = logging.getLogger(__name__)
 
@@ -278,6 +278,91 @@ class Task(QObject):
                 on_error(message)
             else:
                 self.failed.emit(message)
+
+
+class LatestTask(QObject):
+    """Frames that follow the user (scene mode): one worker at a time, the newest request wins.
+
+    ``request(fn, on_done)`` runs ``fn(stale)`` in the thread pool, where ``stale()``
+    turns True once a newer request was made (``fn`` may then raise
+    ``ttcore.Cancelled`` to stop early). While a frame is being computed, new requests
+    replace each other as the one pending; when the running frame ends, a superseded
+    result is dropped and the pending request starts. So a drag of the camera never
+    queues work: at most one frame runs and one waits.
+
+    Signals
+    -------
+    done(object)
+        The latest request's value, after ``on_done`` ran.
+    dropped()
+        A superseded frame was discarded (stopped early or finished too late).
+    failed(str)
+        The latest request raised.
+    """
+
+    done = Signal(object)
+    dropped = Signal()
+    failed = Signal(str)
+
+    def __init__(self, parent: QObject | None = None) -> None:
+        super().__init__(parent)
+        self._token = 0
+        self._running: Any = None
+        self._pending: tuple[int, Callable[..., Any], Callable[[Any], None]] | None = None
+        self.dropped_count = 0
+
+    @property
+    def busy(self) -> bool:
+        return self._running is not None or self._pending is not None
+
+    def request(self, fn: Callable[[Callable[[], bool]], Any],
+                on_done: Callable[[Any], None]) -> None:
+        self._token += 1
+        job = (self._token, fn, on_done)
+        if self._running is not None:
+            self._pending = job
+        else:
+            self._start(job)
+
+    def cancel(self) -> None:
+        """Drop the pending request and mark the running one stale."""
+        self._pending = None
+        self._token += 1
+
+    def _start(self, job: tuple[int, Callable[..., Any], Callable[[Any], None]]) -> None:
+        token, fn, on_done = job
+
+        def stale() -> bool:
+            return self._token != token
+
+        worker = create_worker(fn, stale, _start_thread=False, _ignore_errors=True)
+        self._running = worker
+        worker.returned.connect(lambda v: self._returned(token, v, on_done))
+        worker.errored.connect(lambda e: self._errored(token, e))
+        worker.finished.connect(self._finished)
+        worker.start()
+
+    def _returned(self, token: int, value: Any, on_done: Callable[[Any], None]) -> None:
+        if token == self._token:
+            on_done(value)
+            self.done.emit(value)
+        else:
+            self.dropped_count += 1
+            self.dropped.emit()
+
+    def _errored(self, token: int, exc: BaseException) -> None:
+        if token != self._token or isinstance(exc, Cancelled):
+            self.dropped_count += 1
+            self.dropped.emit()
+            return
+        log.warning("frame failed: %s", exc)
+        self.failed.emit(str(exc) or type(exc).__name__)
+
+    def _finished(self) -> None:
+        self._running = None
+        if self._pending is not None:
+            job, self._pending = self._pending, None
+            self._start(job)
 
 
 def wait_for_workers(msecs: int) -> bool:

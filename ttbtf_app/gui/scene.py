@@ -16,7 +16,11 @@ from typing import Any, Literal, Protocol
 import numpy as np
 import pyvista as pv
 
-__all__ = ["MESHES", "SLOTS", "Scene", "SceneView", "make_mesh"]
+from ttcore.render import MESHES, builtin_mesh
+from ttcore.render import Camera as RCamera
+from ttcore.render import Mesh as RMesh
+
+__all__ = ["MESHES", "SLOTS", "Scene", "SceneView", "load_mesh", "make_mesh"]
 
 log = logging.getLogger(__name__)
 
@@ -25,7 +29,6 @@ SLOTS: tuple[str, ...] = ("original", "tt", "tucker", "error")
 SLOT_TITLES = {"original": "Original", "tt": "TT", "tucker": "N-SVD (Tucker)",
                "error": "Error map"}
 MeshName = Literal["plane", "sphere", "cylinder", "cloth"]
-MESHES: tuple[str, ...] = ("plane", "sphere", "cylinder", "cloth")
 Layout = Literal["compare", "original", "tt", "tucker", "error"]
 
 
@@ -40,15 +43,17 @@ class SceneView(Protocol):
     def close(self) -> None: ...
 
 
-def _grid(points: np.ndarray, uv: np.ndarray, nu: int, nv: int) -> pv.PolyData:
-    """A quad mesh from (nu*nv, 3) points and (nu*nv, 2) texture coordinates (u fastest)."""
-    i, j = np.meshgrid(np.arange(nu - 1), np.arange(nv - 1), indexing="xy")
-    a = (j * nu + i).ravel()
-    faces = np.column_stack([np.full(a.size, 4), a, a + 1, a + 1 + nu, a + nu]).ravel()
-    mesh = pv.PolyData(points.astype(np.float32), faces)
-    mesh.active_texture_coordinates = uv.astype(np.float32)
-    return mesh.compute_normals(auto_orient_normals=False, split_vertices=False,
-                                consistent_normals=False)
+def _polydata(mesh: RMesh, repeat: tuple[float, float]) -> pv.PolyData:
+    """A pyvista mesh (quads where the mesh has them) with ``uv * repeat`` and point normals."""
+    if mesh.quads is not None:
+        cells, n = mesh.quads, 4
+    else:
+        cells, n = mesh.triangles, 3
+    faces = np.column_stack([np.full(len(cells), n), cells]).ravel()
+    out = pv.PolyData(np.asarray(mesh.points, np.float32), faces)
+    out.active_texture_coordinates = (mesh.uv * np.asarray(repeat)).astype(np.float32)
+    return out.compute_normals(auto_orient_normals=False, split_vertices=False,
+                               consistent_normals=False)
 
 
 def make_mesh(name: str, repeat: tuple[float, float] | None = None) -> pv.PolyData:
@@ -58,45 +63,60 @@ def make_mesh(name: str, repeat: tuple[float, float] | None = None) -> pv.PolyDa
     ----------
     name
         ``"plane"`` (unit square, texture once), ``"sphere"``, ``"cylinder"`` or ``"cloth"``
-        (a square sheet draped in folds); the curved ones tile the texture.
+        (a square sheet draped in folds); the curved ones tile the texture. The geometry
+        is :func:`ttcore.render.builtin_mesh`'s.
     repeat
-        Texture tiles along u and v (default depends on the mesh).
+        Texture tiles along u and v (default depends on the mesh; ``(1, 1)`` gives the
+        atlas coordinates the scene mode renders into).
     """
-    if name == "plane":
-        nu = nv = 2
-        u, v = np.meshgrid(np.linspace(0, 1, nu), np.linspace(0, 1, nv), indexing="xy")
-        pts = np.column_stack([u.ravel() - 0.5, v.ravel() - 0.5, np.zeros(u.size)])
-        ru, rv = repeat or (1, 1)
-    elif name == "sphere":
-        nu, nv = 97, 49
-        u, v = np.meshgrid(np.linspace(0, 1, nu), np.linspace(0, 1, nv), indexing="xy")
-        ph, th = 2 * np.pi * u, np.pi * (1 - v)
-        pts = 0.5 * np.column_stack([(np.sin(th) * np.cos(ph)).ravel(),
-                                     (np.sin(th) * np.sin(ph)).ravel(), np.cos(th).ravel()])
-        ru, rv = repeat or (4, 2)
-    elif name == "cylinder":
-        nu, nv = 97, 9
-        u, v = np.meshgrid(np.linspace(0, 1, nu), np.linspace(0, 1, nv), indexing="xy")
-        ph = 2 * np.pi * u
-        pts = np.column_stack([0.35 * np.cos(ph).ravel(), 0.35 * np.sin(ph).ravel(),
-                               (v - 0.5).ravel()])
-        ru, rv = repeat or (3, 1.5)
-    elif name == "cloth":
-        nu = nv = 65
-        u, v = np.meshgrid(np.linspace(0, 1, nu), np.linspace(0, 1, nv), indexing="xy")
-        x, y = u - 0.5, v - 0.5
-        r = np.hypot(x, y)
-        # a sheet draped over a round table: flat top, folds hanging beyond the rim
-        drop = np.clip(r - 0.22, 0, None)
-        folds = 0.04 * np.sin(9 * np.arctan2(y, x)) * np.clip(drop / 0.28, 0, 1)
-        z = -1.3 * drop + folds
-        shrink = 1 - 0.45 * np.clip(drop / 0.28, 0, 1)
-        pts = np.column_stack([(x * shrink).ravel(), (y * shrink).ravel(), z.ravel()])
-        ru, rv = repeat or (2, 2)
-    else:
-        raise ValueError(f"unknown mesh {name!r}; choose one of {', '.join(MESHES)}")
-    uv = np.column_stack([u.ravel() * ru, v.ravel() * rv])
-    return _grid(pts, uv, nu, nv)
+    m = builtin_mesh(name)
+    return _polydata(m, m.repeat if repeat is None else repeat)
+
+
+def load_mesh(path: str) -> RMesh:
+    """A user's mesh file (anything ``pyvista.read`` opens: OBJ, PLY, VTK, STL, ...).
+
+    It needs texture coordinates in ``[0, 1]`` laid out without overlaps (a UV atlas);
+    the material tiles :data:`LOADED_REPEAT` times across it. The mesh is centred and
+    scaled to fit a unit cube.
+
+    Raises
+    ------
+    ValueError
+        The file cannot be read, has no surface, or no usable texture coordinates.
+    """
+    try:
+        data = pv.read(path)
+    except Exception as exc:  # pyvista/VTK raise many types for unreadable files
+        raise ValueError(f"{path}: cannot read this mesh ({exc})") from None
+    if isinstance(data, pv.MultiBlock):
+        data = data.combine().extract_surface()
+    if not isinstance(data, pv.PolyData):
+        data = data.extract_surface()
+    if data.n_cells == 0 or data.n_points == 0:
+        raise ValueError(f"{path}: the file holds no surface")
+    tc = data.active_texture_coordinates
+    if tc is None:
+        raise ValueError(f"{path}: the mesh has no texture coordinates; the scene mode maps "
+                         "the material with them (export the mesh with UVs)")
+    tri = data.triangulate()
+    tc = np.asarray(tri.active_texture_coordinates, dtype=np.float64)
+    lo, hi = tc.min(axis=0), tc.max(axis=0)
+    if (lo < -1e-6).any() or (hi > 1 + 1e-6).any():
+        raise ValueError(f"{path}: texture coordinates span {lo.round(3).tolist()} .. "
+                         f"{hi.round(3).tolist()}; the scene mode needs a UV atlas in [0, 1]")
+    faces = tri.faces.reshape(-1, 4)
+    if (faces[:, 0] != 3).any():
+        raise ValueError(f"{path}: triangulating the surface failed")
+    pts = np.asarray(tri.points, dtype=np.float64)
+    centre = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
+    scale = float(np.max(pts.max(axis=0) - pts.min(axis=0))) or 1.0
+    return RMesh((pts - centre) / scale, np.clip(tc, 0, 1), faces[:, 1:].astype(np.intp),
+                 None, LOADED_REPEAT)
+
+
+#: Material tiles across a loaded mesh's UV atlas.
+LOADED_REPEAT = (2.0, 2.0)
 
 
 class Scene:
@@ -111,7 +131,12 @@ class Scene:
     def __init__(self, plotter: Any) -> None:
         self.plotter = plotter
         self._mesh_name = "plane"
+        self._source: RMesh = builtin_mesh("plane")
+        self._scene_mode = False
         self._mesh = make_mesh("plane")
+        self.on_camera_changed: Callable[[], None] | None = None
+        self._observed: Any = None
+        self._observer_tag: int | None = None
         self._textures: dict[str, pv.Texture | None] = dict.fromkeys(SLOTS)
         self._captions: dict[str, str] = dict.fromkeys(SLOTS, "")
         self._actors: dict[str, Any] = {}
@@ -126,6 +151,7 @@ class Scene:
         plotter.link_views()
         self._reset_camera()
         self.set_layout("compare")
+        self._observe_camera()
 
     # ---- interface -------------------------------------------------------------------
     @property
@@ -141,16 +167,50 @@ class Scene:
     def layout(self) -> str:
         return self._layout
 
-    def set_mesh(self, name: str) -> None:
-        """Show ``name`` (see :data:`MESHES`) in every viewport, keeping the textures."""
-        self._mesh = make_mesh(name)
+    @property
+    def source_mesh(self) -> RMesh:
+        """The shown geometry as :class:`ttcore.render.Mesh` (atlas texture coordinates)."""
+        return self._source
+
+    @property
+    def scene_mode(self) -> bool:
+        return self._scene_mode
+
+    def set_mesh(self, name: str, mesh: RMesh | None = None) -> None:
+        """Show ``name`` (see :data:`MESHES`) in every viewport, keeping the textures.
+
+        ``mesh`` gives the geometry of any other name (a loaded file, see :func:`load_mesh`).
+        """
+        if mesh is None:
+            mesh = builtin_mesh(name)
+        self._source = mesh
         self._mesh_name = name
-        for k, slot in enumerate(SLOTS):
-            self.plotter.subplot(0, k)
-            self.plotter.remove_actor(self._actors.pop(slot), render=False)
-            self._add(slot)
+        self._rebuild()
         self._reset_camera()
         self.render()
+
+    def set_scene_mode(self, on: bool) -> None:
+        """Scene mode: the textures are atlases rendered per texel (:mod:`ttcore.render`), shown
+        unlit on the mesh's own texture coordinates; otherwise slices tiled and lit by VTK."""
+        if bool(on) == self._scene_mode:
+            return
+        self._scene_mode = bool(on)
+        self._rebuild()
+        self.render()
+
+    def camera_state(self) -> RCamera:
+        """The (linked) camera as plain numbers, with its viewport's aspect ratio."""
+        ren = self.plotter.renderers[0]
+        if self._layout != "compare":
+            ren = self.plotter.renderers[SLOTS.index(self._layout)]
+        cam = ren.GetActiveCamera()
+        w, h = ren.GetSize()
+        return RCamera(position=tuple(cam.GetPosition()), focal_point=tuple(cam.GetFocalPoint()),
+                       up=tuple(cam.GetViewUp()), view_angle=float(cam.GetViewAngle()),
+                       aspect=float(w) / max(float(h), 1.0),
+                       parallel=bool(cam.GetParallelProjection()),
+                       parallel_scale=float(cam.GetParallelScale()),
+                       clipping=None)
 
     def set_layout(self, layout: str) -> None:
         """``"compare"``: four viewports side by side; a slot name: that viewport alone."""
@@ -224,14 +284,42 @@ class Scene:
         self.plotter.screenshot(path)
 
     def close(self) -> None:
+        self.on_camera_changed = None
+        if self._observed is not None and self._observer_tag is not None:
+            self._observed.RemoveObserver(self._observer_tag)
+        self._observed = None
         self.plotter.close()
 
     # ---- internals -------------------------------------------------------------------
+    def _rebuild(self) -> None:
+        repeat = (1.0, 1.0) if self._scene_mode else self._source.repeat
+        self._mesh = _polydata(self._source, repeat)
+        for k, slot in enumerate(SLOTS):
+            self.plotter.subplot(0, k)
+            self.plotter.remove_actor(self._actors.pop(slot), render=False)
+            self._add(slot)
+
+    def _observe_camera(self) -> None:
+        """Call :attr:`on_camera_changed` whenever the (linked) camera moves."""
+        cam = self.plotter.renderers[0].GetActiveCamera()
+        if cam is self._observed:
+            return
+        if self._observed is not None and self._observer_tag is not None:
+            self._observed.RemoveObserver(self._observer_tag)
+        self._observed = cam
+        self._observer_tag = cam.AddObserver("ModifiedEvent", self._camera_modified)
+
+    def _camera_modified(self, *_args: Any) -> None:
+        if self.on_camera_changed is not None:
+            self.on_camera_changed()
+
     def _add(self, slot: str) -> None:
         tex = self._textures[slot]
+        scene = self._scene_mode
         self._actors[slot] = self.plotter.add_mesh(
-            self._mesh, texture=tex, lighting=self._mesh_name != "plane", ambient=0.6,
-            diffuse=0.45, specular=0.0, show_edges=False,
+            self._mesh, texture=tex, lighting=not scene and self._mesh_name != "plane",
+            ambient=1.0 if scene else 0.6, diffuse=0.0 if scene else 0.45, specular=0.0,
+            show_edges=False,
             color=(1.0, 1.0, 1.0) if tex is not None else (0.8, 0.8, 0.8),
             name=f"mesh-{slot}", render=False)
         self._set_caption(slot)

@@ -13,6 +13,7 @@ from qtpy.QtCore import QByteArray, Qt, QTimer, Signal
 from qtpy.QtGui import QAction, QCloseEvent, QDragEnterEvent, QDropEvent, QKeySequence
 from qtpy.QtWidgets import (
     QAbstractItemView,
+    QCheckBox,
     QComboBox,
     QDockWidget,
     QFormLayout,
@@ -22,6 +23,7 @@ from qtpy.QtWidgets import (
     QLineEdit,
     QMainWindow,
     QPushButton,
+    QSlider,
     QSpinBox,
     QSplitter,
     QTableView,
@@ -33,12 +35,12 @@ from qtpy.QtWidgets import (
 from .. import session as ses
 from ..session import Dataset, JobSpec, Result
 from . import dialogs
-from .jobs import DONE, FAILED, Job, JobManager, Task
+from .jobs import DONE, FAILED, Job, JobManager, LatestTask, Task
 from .panels import CompressionPanel, DatasetPanel, JobsPanel
 from .pickers import DirectionPicker
 from .plots import ChartsWidget, ErrorMapsWidget
 from .results import ResultsModel, ResultsProxy, write_csv
-from .scene import MESHES, SLOT_TITLES, SLOTS, Scene
+from .scene import MESHES, SLOT_TITLES, SLOTS, Scene, load_mesh
 from .settings import Settings
 
 __all__ = ["MainWindow", "live_interactors"]
@@ -139,6 +141,15 @@ class MainWindow(QMainWindow):
         self.loader = JobManager(max_parallel=1, parent=self)  # opening never waits for jobs
         self.loader.finished.connect(self._load_finished)
         self._frame_task = Task(self)
+        self._scene_task = LatestTask(self)
+        self._scene_task.failed.connect(lambda m: self._report_error("Cannot render the scene",
+                                                                     m, dialog=False))
+        self._scene_renderer = ses.SceneRenderer()
+        self._scene_timer = QTimer(self)
+        self._scene_timer.setSingleShot(True)
+        self._scene_timer.setInterval(10)  # gathers the camera's many Modified events
+        self._scene_timer.timeout.connect(self.request_scene_frame)
+        self._meshes: dict[str, Any] = {}  # loaded mesh files by combo key
         self._angular_task = Task(self)
         self._frame_task.failed.connect(lambda m: self._report_error("Cannot show the slice", m))
         self._angular_task.failed.connect(lambda m: self._report_error("Cannot compute the "
@@ -170,23 +181,29 @@ class MainWindow(QMainWindow):
                                      "or one of them alone (Ctrl+1..5)")
         self.reset_camera = QPushButton("Reset camera")
         self.reset_camera.setToolTip("Put the camera back to the default view of the mesh")
+        self.load_mesh_button = QPushButton("Load mesh...")
+        self.load_mesh_button.setToolTip("Show a mesh file with texture coordinates (OBJ, PLY, "
+                                         "VTK, ...); the scene mode renders the BTF on it")
         bar.addWidget(QLabel("Mesh:"))
         bar.addWidget(self.mesh_combo)
+        bar.addWidget(self.load_mesh_button)
         bar.addWidget(QLabel("Layout:"))
         bar.addWidget(self.layout_combo)
         bar.addWidget(self.reset_camera)
         bar.addStretch(1)
         vl.addLayout(bar)
+        vl.addLayout(self._build_scene_bar())
         self.plotter = _make_interactor(view_host)
         self.plotter.setToolTip("3-D view: drag to orbit, wheel to zoom; the cameras are linked")
         vl.addWidget(self.plotter, 1)
         self.scene = Scene(self.plotter)
         self.plotter.installEventFilter(self)
-        self.mesh_combo.currentIndexChanged.connect(
-            lambda _i: self.scene.set_mesh(self.mesh_combo.currentData()))
+        self.scene.on_camera_changed = self._camera_moved
+        self.mesh_combo.currentIndexChanged.connect(lambda _i: self._mesh_changed())
         self.layout_combo.currentIndexChanged.connect(
             lambda _i: self.scene.set_layout(self.layout_combo.currentData()))
-        self.reset_camera.clicked.connect(lambda: self.scene.set_mesh(self.scene.mesh_name))
+        self.reset_camera.clicked.connect(self._mesh_changed)
+        self.load_mesh_button.clicked.connect(lambda: self.load_mesh())
         split.addWidget(view_host)
 
         self.tabs = QTabWidget()
@@ -267,6 +284,159 @@ class MainWindow(QMainWindow):
         self.status = self.statusBar()
         self.status.showMessage("Ready")
 
+    def _build_scene_bar(self) -> QHBoxLayout:
+        bar = QHBoxLayout()
+        self.scene_check = QCheckBox("Scene mode")
+        self.scene_check.setToolTip(
+            "Render the BTF on the mesh: every visible texel decoded at its own view and light "
+            "direction (orbit the camera, move the light); off: one (view, light) slice")
+        self.scene_mode_combo = QComboBox()
+        self.scene_mode_combo.addItem("Nearest directions", "nearest")
+        self.scene_mode_combo.addItem("Interpolated (3 x 3)", "interpolated")
+        self.scene_mode_combo.setToolTip("Map each texel's view and light to the nearest sampled "
+                                         "directions, or blend the 3 nearest of each")
+        self.texture_combo = QComboBox()
+        for n in (128, 256, 512):
+            self.texture_combo.addItem(f"{n} texels", n)
+        self.texture_combo.setCurrentIndex(1)
+        self.texture_combo.setToolTip("Resolution of the texture rendered on the mesh (columns)")
+        self.light_az = QSlider(Qt.Orientation.Horizontal)
+        self.light_az.setRange(0, 359)
+        self.light_az.setValue(225)
+        self.light_az.setToolTip("Light azimuth in degrees (world, from +x towards +y); "
+                                 "Alt+Left / Alt+Right")
+        self.light_el = QSlider(Qt.Orientation.Horizontal)
+        self.light_el.setRange(-10, 90)
+        self.light_el.setValue(45)
+        self.light_el.setToolTip("Light elevation in degrees above the ground plane; "
+                                 "Alt+Up / Alt+Down")
+        self.light_label = QLabel()
+        self.light_label.setToolTip("The distant light's azimuth and elevation")
+        for w in (self.light_az, self.light_el):
+            w.setMaximumWidth(140)
+        bar.addWidget(self.scene_check)
+        bar.addWidget(self.scene_mode_combo)
+        bar.addWidget(self.texture_combo)
+        bar.addWidget(QLabel("Light:"))
+        bar.addWidget(self.light_az)
+        bar.addWidget(self.light_el)
+        bar.addWidget(self.light_label)
+        bar.addStretch(1)
+        self.scene_check.toggled.connect(self.set_scene_mode)
+        self.scene_mode_combo.currentIndexChanged.connect(lambda _i: self.request_frame())
+        self.texture_combo.currentIndexChanged.connect(lambda _i: self.request_frame())
+        self.light_az.valueChanged.connect(lambda _v: self._light_moved())
+        self.light_el.valueChanged.connect(lambda _v: self._light_moved())
+        self._light_moved(request=False)
+        return bar
+
+    # ---- scene mode ---------------------------------------------------------------------
+    def set_scene_mode(self, on: bool) -> None:
+        """Render the BTF per texel on the mesh (True) or show one slice (False)."""
+        if self.scene_check.isChecked() != bool(on):
+            self.scene_check.setChecked(bool(on))  # comes back here through toggled
+            return
+        self.scene.set_scene_mode(bool(on))
+        for w in (self.scene_mode_combo, self.texture_combo, self.light_az, self.light_el):
+            w.setEnabled(bool(on))
+        for p in (self.view_picker, self.light_picker):
+            p.setEnabled(not on)
+        if not on:
+            self._scene_task.cancel()
+        self.request_frame()
+
+    def set_light(self, azimuth: float, elevation: float) -> None:
+        """Move the scene's distant light (degrees; elevation clamped to -10..90)."""
+        self.light_az.setValue(int(round(azimuth)) % 360)
+        self.light_el.setValue(int(round(min(max(elevation, -10), 90))))
+
+    def light(self) -> tuple[float, float]:
+        return float(self.light_az.value()), float(self.light_el.value())
+
+    def _light_moved(self, request: bool = True) -> None:
+        az, el = self.light()
+        self.light_label.setText(f"az {az:.0f}, el {el:.0f} deg")
+        if request:
+            self._camera_moved()
+
+    def _camera_moved(self) -> None:
+        if not self._closed and self.scene.scene_mode:
+            self._scene_timer.start()
+
+    def _mesh_changed(self) -> None:
+        key = self.mesh_combo.currentData()
+        self.scene.set_mesh(key, self._meshes.get(key))
+
+    def load_mesh(self, path: str | None = None) -> bool:
+        """Add a mesh file (with texture coordinates) to the mesh list and show it."""
+        path = path or dialogs.get_open_path(
+            self, self.last_folder(), "Load mesh",
+            "Meshes (*.obj *.ply *.vtk *.vtp *.stl *.glb *.gltf);;All files (*)")
+        if not path:
+            return False
+        try:
+            mesh = load_mesh(path)
+        except ValueError as exc:
+            self._report_error("Cannot load the mesh", str(exc))
+            return False
+        self._remember_folder(path)
+        key = f"file:{path}"
+        self._meshes[key] = mesh
+        i = self.mesh_combo.findData(key)
+        if i < 0:
+            self.mesh_combo.addItem(Path(path).name, key)
+            i = self.mesh_combo.count() - 1
+        if self.mesh_combo.currentIndex() == i:
+            self._mesh_changed()
+        else:
+            self.mesh_combo.setCurrentIndex(i)
+        self.status.showMessage(f"Loaded mesh {path} ({len(mesh.triangles):,} triangles)", 5000)
+        return True
+
+    def request_scene_frame(self) -> None:
+        """Render the scene for the original and both result slots in a worker."""
+        if self.dataset is None or self._closed or not self.scene.scene_mode:
+            return
+        from ttcore.render import Light
+
+        ds = self.dataset
+        sources: dict[str, Any] = {}
+        labels: dict[str, str] = {"original": "Original"}
+        if ds.btf is not None:
+            sources["original"] = ds.btf.data
+        for slot in ("tt", "tucker"):
+            r = self.slots.get(slot)
+            if r is not None:
+                sources[slot] = r.compressed.decoder
+                labels[slot] = r.record()["label"]
+        current = None
+        if self.current is not None:
+            current = "tt" if self.current.method == "tt" else "tucker"
+        camera = self.scene.camera_state()
+        light = Light.from_angles(*self.light())
+        options = ses.SceneOptions(mode=self.scene_mode_combo.currentData(),
+                                   texture=int(self.texture_combo.currentData()))
+        mesh, key = self.scene.source_mesh, self.mesh_combo.currentData()
+        renderer = self._scene_renderer
+        args = (mesh, key, sources, current, camera, light, ds.views, ds.lights, ds.encoding,
+                ds.peak, options, labels)
+        self._scene_task.request(lambda stale: renderer.frame(*args, stale=stale),
+                                 self._show_scene_frame)
+
+    def _show_scene_frame(self, frame: dict[str, Any]) -> None:
+        if self._closed or not self.scene.scene_mode:
+            return
+        for slot in SLOTS:
+            caption = frame["captions"].get(slot, "")
+            if slot == "original" and self.dataset is not None and self.dataset.btf is None:
+                caption = "(compressed file: no original)"
+            self.scene.set_texture(slot, frame["rgb"].get(slot), caption)
+        self.scene.render()
+        self.last_scene_frame = frame
+        if "summary" in frame:
+            self.status.showMessage(f"Scene: {frame['summary']}", 5000)
+        self.frame_shown.emit()
+
     def _dock(self, title: str, widget: QWidget, area: Qt.DockWidgetArea) -> QDockWidget:
         dock = QDockWidget(title, self)
         dock.setObjectName(f"dock-{title.lower()}")
@@ -328,6 +498,16 @@ class MainWindow(QMainWindow):
                          lambda k=k: self.layout_combo.setCurrentIndex(k), f"Ctrl+{k + 1}",
                          f"3-D layout: {self.layout_combo.itemText(k)}")
         v.addSeparator()
+        self._action(v, "&Scene mode", lambda: self.set_scene_mode(not self.scene.scene_mode),
+                     "Ctrl+M", "Render the BTF per texel on the mesh, or show one slice")
+        for text, key, da, de in (("Light &left", "Alt+Left", -15, 0),
+                                  ("Light &right", "Alt+Right", 15, 0),
+                                  ("Light &up", "Alt+Up", 0, 5),
+                                  ("Light &down", "Alt+Down", 0, -5)):
+            self._action(v, text, lambda da=da, de=de: self.set_light(
+                self.light()[0] + da, self.light()[1] + de), key,
+                f"Scene mode: move the light ({text.replace('&', '').lower()})")
+        v.addSeparator()
         for dock in self.findChildren(QDockWidget):
             v.addAction(dock.toggleViewAction())
         for menu in (f, j, v):
@@ -353,6 +533,7 @@ class MainWindow(QMainWindow):
             self.restoreState(st)
         self.compression.restore(self.settings.get_json("compression", {}))
         mesh = self.settings.get("view/mesh", "plane", str)
+        mesh = mesh if mesh in MESHES else "plane"  # loaded files are not reopened
         i = self.mesh_combo.findData(mesh)
         if i > 0:
             self.mesh_combo.setCurrentIndex(i)
@@ -361,6 +542,15 @@ class MainWindow(QMainWindow):
         if i > 0:
             self.layout_combo.setCurrentIndex(i)
         self.tabs.setCurrentIndex(self.settings.get("view/tab", 0, int))
+        self.set_light(self.settings.get("scene/azimuth", 225, int),
+                       self.settings.get("scene/elevation", 45, int))
+        i = self.scene_mode_combo.findData(self.settings.get("scene/mode", "nearest", str))
+        if i >= 0:
+            self.scene_mode_combo.setCurrentIndex(i)
+        i = self.texture_combo.findData(self.settings.get("scene/texture", 256, int))
+        if i >= 0:
+            self.texture_combo.setCurrentIndex(i)
+        self.set_scene_mode(self.settings.get("scene/on", False, bool))
         self.view_picker.set_index(self.settings.get("view/view", 0, int))
         self.light_picker.set_index(self.settings.get("view/light", 0, int))
 
@@ -374,6 +564,11 @@ class MainWindow(QMainWindow):
         s.set("view/tab", self.tabs.currentIndex())
         s.set("view/view", self.view_picker.index())
         s.set("view/light", self.light_picker.index())
+        s.set("scene/on", self.scene.scene_mode)
+        s.set("scene/azimuth", self.light_az.value())
+        s.set("scene/elevation", self.light_el.value())
+        s.set("scene/mode", self.scene_mode_combo.currentData())
+        s.set("scene/texture", self.texture_combo.currentData())
         s.set("data/size", self.size_spin.value())
         s.sync()
 
@@ -527,13 +722,16 @@ class MainWindow(QMainWindow):
         """Decode the current slice in a worker, then upload the textures here."""
         if self.dataset is None or self._closed:
             return
+        if self.scene.scene_mode:
+            self.request_scene_frame()
+            return
         ds = self.dataset
         args = (ds.btf, dict(self.slots), self.current, ds.encoding, ds.peak,
                 self.view_picker.index(), self.light_picker.index())
         self._frame_task.request(lambda: _frame(*args), self._show_frame)
 
     def _show_frame(self, frame: dict[str, Any]) -> None:
-        if self._closed:
+        if self._closed or self.scene.scene_mode:
             return
         for slot in SLOTS:
             caption = frame["captions"].get(slot, "")
@@ -724,6 +922,8 @@ class MainWindow(QMainWindow):
         self._closed = True
         self.loader.cancel_all()
         self.jobs.cancel_all()
+        self._scene_task.cancel()
+        self.scene.on_camera_changed = None
         if not self.jobs.wait(CLOSE_WAIT_MS):
             log.warning("workers still running after %d ms; closing anyway", CLOSE_WAIT_MS)
         self.jobs_panel.timer.stop()

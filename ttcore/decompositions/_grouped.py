@@ -16,7 +16,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-__all__ = ["grouped_cost", "tucker_grouped_fibers"]
+__all__ = ["best_order", "grouped_cost", "grouped_layout", "tucker_grouped_fibers"]
 
 #: Multiply-adds one extra numpy call is worth (Python and BLAS call overhead).
 CALL_COST = 20_000
@@ -24,43 +24,57 @@ CALL_COST = 20_000
 BLOCK = 1 << 22
 
 
-def _distinct(idx: np.ndarray, axes: Sequence[int]) -> int:
+def _distinct(idx: np.ndarray, axes: Sequence[int], shape: Sequence[int]) -> int:
+    """Distinct index combinations of ``axes`` among the rows of ``idx``."""
     if not axes:
         return 1
-    return int(np.unique(idx[:, list(axes)], axis=0).shape[0])
+    key = np.zeros(idx.shape[0], dtype=np.int64)
+    for a in axes:
+        key = key * int(shape[a]) + idx[:, a]
+    return int(np.unique(key).size)
 
 
-def grouped_cost(ranks: Sequence[int], idx: np.ndarray, keep: int, by: Sequence[int]
-                 ) -> float:
+def grouped_cost(ranks: Sequence[int], shape: Sequence[int], idx: np.ndarray,
+                 by: Sequence[int]) -> float:
     """Multiply-adds (plus call overheads) of :func:`tucker_grouped_fibers` with this ``by``."""
     size = float(math.prod(ranks))
     total = 0.0
     for depth, ax in enumerate(by):
-        n = _distinct(idx, by[:depth + 1])
+        n = _distinct(idx, by[:depth + 1], shape)
         total += n * size + n * CALL_COST
         size /= ranks[ax]
     return total + idx.shape[0] * size
 
 
-def best_order(ranks: Sequence[int], idx: np.ndarray, keep: int, by: Sequence[int]
-               ) -> tuple[tuple[int, ...], float]:
+def best_order(ranks: Sequence[int], shape: Sequence[int], idx: np.ndarray,
+               by: Sequence[int]) -> tuple[tuple[int, ...], float]:
     """The cheapest order of the grouped modes and its cost."""
     best: tuple[tuple[int, ...], float] = (tuple(by), math.inf)
     for perm in itertools.permutations(by):
-        c = grouped_cost(ranks, idx, keep, perm)
+        c = grouped_cost(ranks, shape, idx, perm)
         if c < best[1]:
             best = (tuple(perm), c)
     return best
 
 
+def grouped_layout(core: np.ndarray, keep: int, by: Sequence[int]) -> tuple[list[int], np.ndarray]:
+    """The non-grouped modes (largest rank first) and the core transposed to
+    ``by + rest + [keep]`` (contiguous), as :func:`tucker_grouped_fibers` wants them."""
+    rest = sorted((n for n in range(core.ndim) if n != keep and n not in by),
+                  key=lambda n: (-core.shape[n], n))
+    return rest, np.ascontiguousarray(core.transpose([*by, *rest, keep]))
+
+
 def tucker_grouped_fibers(core: np.ndarray, factors: Sequence[np.ndarray], idx: np.ndarray,
-                          keep: int, by: Sequence[int]) -> np.ndarray:
+                          keep: int, by: Sequence[int],
+                          layout: tuple[list[int], np.ndarray] | None = None) -> np.ndarray:
     """Fibres along ``keep`` at ``idx``, contracting the modes ``by`` once per distinct index.
 
     Parameters
     ----------
     core, factors
-        The Tucker core and factor matrices, in the compute dtype.
+        The Tucker core (not used when ``layout`` is given) and factor matrices, in the
+        compute dtype.
     idx
         ``(M, N)`` validated indices.
     keep
@@ -69,6 +83,9 @@ def tucker_grouped_fibers(core: np.ndarray, factors: Sequence[np.ndarray], idx: 
         Modes contracted group-wise, in this order (a trie: the first mode once per
         distinct index, the second once per distinct pair, ...); the remaining
         modes are contracted per query (the largest-rank one as a GEMM).
+    layout
+        :func:`grouped_layout` of ``core`` for these ``keep`` and ``by`` (computed when
+        not given; callers cache it).
 
     Returns
     -------
@@ -76,11 +93,9 @@ def tucker_grouped_fibers(core: np.ndarray, factors: Sequence[np.ndarray], idx: 
         ``(M, I_keep)``.
     """
     by = [int(a) for a in by]
-    rest = sorted((n for n in range(core.ndim) if n != keep and n not in by),
-                  key=lambda n: (-core.shape[n], n))
-    t0 = np.ascontiguousarray(core.transpose(by + rest + [keep]))
+    rest, t0 = layout if layout is not None else grouped_layout(core, keep, by)
     m_all = idx.shape[0]
-    out = np.empty((m_all, core.shape[keep]), dtype=t0.dtype)
+    out = np.empty((m_all, factors[keep].shape[1]), dtype=t0.dtype)
 
     def leaf(t: np.ndarray, sel: np.ndarray) -> None:
         m = sel.size
@@ -91,7 +106,7 @@ def tucker_grouped_fibers(core: np.ndarray, factors: Sequence[np.ndarray], idx: 
         z = factors[rest[0]][rows[:, rest[0]]] @ t.reshape(t.shape[0], -1)
         for n in rest[1:]:
             z = np.matmul(factors[n][rows[:, n]][:, None, :],
-                          z.reshape(m, core.shape[n], -1))[:, 0, :]
+                          z.reshape(m, factors[n].shape[1], -1))[:, 0, :]
         out[sel] = z.reshape(m, -1)
 
     def level(t: np.ndarray, depth: int, sel: np.ndarray) -> None:

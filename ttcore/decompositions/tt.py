@@ -1217,6 +1217,24 @@ def _grouped_apply(v: np.ndarray, core: np.ndarray, ix: np.ndarray) -> np.ndarra
     return out
 
 
+def _block_step(core: np.ndarray, w: np.ndarray, ix: np.ndarray | None, fibre: bool,
+                from_right: bool) -> np.ndarray:
+    """One core more of a per-group block (:meth:`TensorTrain.grouped_fibers`).
+
+    ``w`` is ``(G, R, F)``: per group, the product of the cores already taken (``R``
+    the open bond, ``F`` the fibre entries, 1 before the fibre's core). The core is
+    taken at the group's index ``ix`` (``(G,)``) or whole along the fibre.
+    """
+    c = core if from_right else core.transpose(2, 1, 0)  # (r_new, n, r_open)
+    if ix is not None:
+        m = np.ascontiguousarray(c[:, ix, :].transpose(1, 0, 2))  # (G, r_new, r_open)
+        return np.matmul(m, w)
+    r_new, n, r_open = c.shape
+    # fibre: (G, r_open) x (r_new * n, r_open)^T -> (G, r_new, n), F was 1
+    out = w[:, :, 0] @ c.reshape(r_new * n, r_open).T
+    return out.reshape(w.shape[0], r_new, n)
+
+
 class TensorTrain(Decomposition):
     """A tensor in tensor-train format, with the mode order it was compressed in.
 
@@ -1609,6 +1627,103 @@ class TensorTrain(Decomposition):
             idx[:, axis] = 0
         idx = check_indices(idx, self.shape)
         return self._eval_tt(idx[:, list(self._order)], fibre=self._pos[axis])
+
+    def grouped_fibers(self, indices: ArrayLike, axis: int, by: Sequence[int]) -> np.ndarray:
+        """:meth:`fibers` for queries sharing the indices of the axes ``by`` (a rendered frame).
+
+        When ``by`` and ``axis`` occupy the cores at one end of the train (for a BTF
+        in order x, y, c, v, l: c, v and l), that end is contracted once per distinct
+        ``by`` combination into an ``(R, I_axis)`` block, and each query only
+        multiplies its row of the other end (a cached prefix product, or one GEMM per
+        distinct index) with its group's block: ``R * I_axis`` multiply-adds a query
+        instead of the middle core's ``R * I_axis * R'``. Otherwise, or when the
+        queries hardly share indices, this is :meth:`fibers`.
+        """
+        axis = self._check_axis(axis)
+        groups = [self._check_axis(a) for a in by]
+        if len(set(groups)) != len(groups) or axis in groups:
+            raise ValueError(f"by must name distinct axes other than {axis}, got {list(by)}")
+        idx = np.array(indices, copy=True)
+        if idx.ndim == 1 and idx.shape[0] == self.ndim:
+            idx = idx[None, :]
+        if idx.ndim == 2 and idx.shape[1] == self.ndim:
+            idx[:, axis] = 0
+        idx = check_indices(idx, self.shape)
+        n_cores = len(self._cores)
+        block = sorted({self._pos[a] for a in groups} | {self._pos[axis]})
+        if block == list(range(n_cores - len(block), n_cores)):
+            at_end = True
+        elif block == list(range(len(block))):
+            at_end = False
+        else:
+            return self.fibers(idx, axis)
+        t = idx[:, list(self._order)]
+        gpos = sorted(self._pos[a] for a in groups)
+        keys, inverse = np.unique(t[:, gpos], axis=0, return_inverse=True)
+        inverse = inverse.reshape(-1)
+        if len(keys) * 4 > t.shape[0]:
+            return self.fibers(idx, axis)
+        f = self._pos[axis]
+        gcol = {p: keys[:, j] for j, p in enumerate(gpos)}
+        cores = self._fcores
+        if at_end:
+            k = block[0]
+            w = np.ones((len(keys), 1, 1), dtype=cores[0].dtype)  # (G, R_right, F)
+            for p in range(n_cores - 1, k - 1, -1):
+                w = _block_step(cores[p], w, gcol.get(p), p == f, from_right=True)
+            rows_of = self._prefix_rows
+        else:
+            k = block[-1] + 1
+            w = np.ones((len(keys), 1, 1), dtype=cores[0].dtype)  # (G, R_left, F)
+            for p in range(k):
+                w = _block_step(cores[p], w, gcol.get(p), p == f, from_right=False)
+            rows_of = self._suffix_rows
+        blocks = w  # (G, R_k, F)
+        out = np.empty((t.shape[0], blocks.shape[2]), dtype=blocks.dtype)
+        perm = np.argsort(inverse, kind="stable")
+        # in chunks of queries (group-sorted) so the (chunk, R_k) rows stay in cache
+        step = max(256, _CACHE_ELEMS // 8 // max(1, blocks.shape[1]))
+        for s0 in range(0, perm.size, step):
+            part = perm[s0:s0 + step]
+            rows = rows_of(t[part], k)  # (m, R_k)
+            g = inverse[part]
+            cuts = np.flatnonzero(np.diff(g)) + 1
+            for a, b in zip(np.concatenate(([0], cuts)).tolist(),
+                            np.concatenate((cuts, [part.size])).tolist(), strict=True):
+                out[part[a:b]] = rows[a:b] @ blocks[g[a]]
+        return out
+
+    def _prefix_rows(self, t: np.ndarray, k: int) -> np.ndarray:
+        """Rows ``G_0[t_0] ... G_{k-1}[t_{k-1}]`` (M, R_k) of TT-ordered queries ``t``."""
+        cores = self._fcores
+        dims = [c.shape[1] for c in cores]
+        a, size = 1, dims[0]
+        for b in range(2, k + 1):
+            size *= dims[b - 1]
+            if b in self._left_cache or size * cores[b - 1].shape[2] <= self.cache_limit:
+                a = b
+        lin = np.ravel_multi_index(tuple(t[:, :a].T), dims[:a]) if a > 1 else t[:, 0]
+        v = self._left(a)[lin]
+        for p in range(a, k):
+            v = _grouped_apply(v, cores[p], t[:, p])
+        return v
+
+    def _suffix_rows(self, t: np.ndarray, k: int) -> np.ndarray:
+        """Rows ``(G_k[t_k] ... G_{N-1}[t_{N-1}])^T`` (M, R_k) of TT-ordered queries ``t``."""
+        cores = self._fcores
+        n_cores = len(cores)
+        dims = [c.shape[1] for c in cores]
+        b, size = n_cores - 1, dims[-1]
+        for c in range(n_cores - 2, k - 1, -1):
+            size *= dims[c]
+            if c in self._right_cache or size * cores[c].shape[0] <= self.cache_limit:
+                b = c
+        lin = np.ravel_multi_index(tuple(t[:, b:].T), dims[b:]) if b < n_cores - 1 \
+            else t[:, b]
+        w = self._right(b)[lin]
+        for p in range(b - 1, k - 1, -1):
+            w = _grouped_apply(w, np.ascontiguousarray(cores[p].transpose(2, 1, 0)), t[:, p])
+        return w
 
     def slice(self, fixed: Mapping[int, int]) -> np.ndarray:
         """Decode the sub-tensor with the axes in ``fixed`` held at given indices.

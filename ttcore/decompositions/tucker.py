@@ -956,7 +956,7 @@ class Tucker(Decomposition):
         model; when grouping would not pay, this is :meth:`fibers`.
         See :func:`ttcore.decompositions._grouped.tucker_grouped_fibers`.
         """
-        from ._grouped import best_order, tucker_grouped_fibers
+        from ._grouped import best_order, grouped_layout, tucker_grouped_fibers
 
         if not 0 <= axis < self.ndim:
             raise ValueError(f"axis must be in 0..{self.ndim - 1}, got {axis}")
@@ -971,16 +971,17 @@ class Tucker(Decomposition):
         if idx.ndim == 2 and idx.shape[1] == self.ndim:
             idx[:, axis] = 0
         idx = check_indices(idx, self.shape)
-        order, cost = best_order(self.ranks, idx, axis, groups)
+        order, cost = best_order(self.ranks, self.shape, idx, groups)
         if not groups or cost >= idx.shape[0] * float(self.core.size):
             return self.fibers(idx, axis)
-        key = ("grouped",)
-        if key not in self._cache:
+        key = ("grouped", axis, order)
+        if key not in self._cache:  # the core laid out for this grouping, upcast once
             dt = self._compute_dtype()
-            self._cache[key] = (np.asarray(self.core, dtype=dt),
-                                [np.ascontiguousarray(f, dtype=dt) for f in self.factors])
-        core, factors = self._cache[key]
-        return tucker_grouped_fibers(core, factors, idx, axis, order)
+            layout = grouped_layout(np.asarray(self.core, dtype=dt), axis, order)
+            self._cache[key] = (layout, [np.ascontiguousarray(f, dtype=dt)
+                                         for f in self.factors])
+        layout, factors = self._cache[key]
+        return tucker_grouped_fibers(layout[1], factors, idx, axis, order, layout=layout)
 
 
 def _inner(a: Tucker, b: Tucker) -> float:

@@ -1,0 +1,141 @@
+"""Issue 9 benchmark: frame time of the scene mode, TT against N-SVD (Tucker) at matched PSNR.
+
+A 256 x 256 texture atlas on a sphere (the material once around, one atlas texel per
+BTF texel) seen by an orbiting perspective camera with the aspect of an 800 x 600 view,
+under a distant light. Each frame plans the visible texels' (x, y, v, l) queries once
+(:func:`ttcore.render.plan`) and decodes them with each method
+(:meth:`~ttcore.Decomposition.grouped_fibers`); the camera moves 17 degrees between
+frames, so no frame reuses another's queries. Reported per method: texels decoded and
+milliseconds per frame (median over the frames), the Tucker / TT ratio, and what
+decoding whole (x, y) slices for every (view, light) pair the frame needs would cost
+instead. With threadpoolctl installed the decoders run with 1 and with 2 BLAS threads.
+The target of the issue: TT under 200 ms per frame on 2 cores.
+
+The decoders: Tucker at the paper's N-SVD ranks (96, 96, 3, 30, 30) and TT-SVD at the
+Tucker's relative error (so the PSNRs match: TT-SVD's error is exact and just under its
+tolerance), both 16-bit, on the synthetic ``corduroy`` material at ``--size`` texels
+(spatial Tucker ranks scaled for smaller crops); compressed once and cached in
+``$TTBTF_CACHE_DIR/scene-bench/`` (see ``_scene_decoders.py``).
+
+Run: ``TTBTF_CACHE_DIR=/work/cache PYTHONPATH=. python benchmarks/bench_scene.py``
+(``--size 64`` for a quick run on a crop of the material, tiled 4 x 4 over the atlas).
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import math
+import os
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from _scene_decoders import decoders  # noqa: E402
+
+from ttcore import render  # noqa: E402
+
+VIEW = (800, 600)
+
+
+def cameras(n: int, distance: float = 2.1) -> list[render.Camera]:
+    """An orbit around the sphere's equator, slightly from above, 17 degrees a step."""
+    out = []
+    for k in range(n):
+        a = math.radians(-90 + 17 * k)
+        pos = (distance * math.cos(a), distance * math.sin(a), 0.5)
+        out.append(render.Camera(position=pos, up=(0, 0, 1), view_angle=30.0,
+                                 aspect=VIEW[0] / VIEW[1]))
+    return out
+
+
+def blas_limits() -> list[tuple[str, contextlib.AbstractContextManager[object]]]:
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:
+        env = os.environ.get("OPENBLAS_NUM_THREADS", "default")
+        return [(f"BLAS threads {env}", contextlib.nullcontext())]
+    return [("1 BLAS thread", threadpool_limits(1)), ("2 BLAS threads", threadpool_limits(2))]
+
+
+def slice_ms(dec: object, pairs: np.ndarray, n: int = 3) -> float:
+    """Median ms to decode one whole (x, y, c) slice (at a few of the frame's pairs)."""
+    times = []
+    for v, l in pairs[:n]:  # noqa: E741
+        t0 = time.perf_counter()
+        dec.slice({3: int(v), 4: int(l)})  # type: ignore[attr-defined]
+        times.append(1e3 * (time.perf_counter() - t0))
+    return statistics.median(times)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--size", type=int, default=256, help="material texels per side")
+    ap.add_argument("--texture", type=int, default=256, help="atlas texels per side")
+    ap.add_argument("--frames", type=int, default=6)
+    ap.add_argument("--mode", choices=("nearest", "interpolated"), default="nearest")
+    a = ap.parse_args(argv)
+
+    t0 = time.perf_counter()
+    tt_c, tk_c, built = decoders(a.size)
+    tt, tk = tt_c.decoder, tk_c.decoder
+    print(f"material: synthetic corduroy {a.size} x {a.size} x 3 x 81 x 81 "
+          f"({'built' if built else 'cached'} decoders, {time.perf_counter() - t0:.1f} s)")
+    for c in (tt_c, tk_c):
+        m = c.metrics
+        print(f"  {c.method:6s} ranks {c.ranks}  PSNR {m['psnr']:.2f} dB  "
+              f"{m['nbytes'] / 2**20:.2f} MiB  ops/texel {m.get('ops_per_texel', 0):,.0f}")
+    views, lights = tt_c.views, tt_c.lights
+    sphere = render.builtin_mesh("sphere")
+    tiles = a.texture / a.size
+    t0 = time.perf_counter()
+    surf = render.bake_mesh(sphere, (a.texture, a.texture), (a.size, a.size),
+                            repeat=(tiles, tiles))
+    print(f"atlas {a.texture} x {a.texture} on a sphere ({len(surf):,} texels, material "
+          f"tiled {tiles:g} x {tiles:g}), baked in {1e3 * (time.perf_counter() - t0):.0f} ms; "
+          f"view {VIEW[0]} x {VIEW[1]}, mode {a.mode}")
+    light = render.Light.from_angles(225.0, 40.0)
+    cams = cameras(a.frames + 1)
+    plans = [render.plan(surf, c, light, views, lights, mode=a.mode) for c in cams]
+    plan_ms = [p.stats["plan_ms"] for p in plans[1:]]
+    for dec in (tt, tk):  # frame 0 warms caches and code paths (TT builds its half-products)
+        if hasattr(dec, "warm_up"):
+            dec.warm_up(axis=2, queries=plans[0].queries.shape[0])
+        render.decode(plans[0], dec)
+    print(f"load average {os.getloadavg()[0]:.2f} (2 cores); per frame: "
+          f"{statistics.median(p.stats['texels_visible'] for p in plans[1:]):,.0f} visible "
+          f"texels, {statistics.median(p.stats['queries'] for p in plans[1:]):,.0f} queries "
+          f"in {statistics.median(p.stats['pairs'] for p in plans[1:]):,.0f} (view, light) "
+          f"pairs; plan {statistics.median(plan_ms):.0f} ms (numpy, shared by the methods)")
+    ok = True
+    for label, limit in blas_limits():
+        res: dict[str, list[float]] = {"tt": [], "tucker": []}
+        with limit:
+            for p in plans[1:]:
+                for name, dec in (("tt", tt), ("tucker", tk)):
+                    f = render.render(surf, dec, cams[0], light, views, lights, frame_plan=p)
+                    res[name].append(f.decode_ms + f.compose_ms)
+            pairs = np.unique(plans[1].queries[:, 3:5], axis=0)
+            full = {n: slice_ms(d, pairs) * len(pairs) for n, d in (("tt", tt), ("tucker", tk))}
+        t_tt, t_tk = statistics.median(res["tt"]), statistics.median(res["tucker"])
+        plan_med = statistics.median(plan_ms)
+        print(f"[{label}] decode + compose per frame (median of {len(res['tt'])}, "
+              f"load {os.getloadavg()[0]:.2f}):")
+        print(f"  TT      {t_tt:8.1f} ms   frame with plan {t_tt + plan_med:8.1f} ms   "
+              f"(whole slices for the same pairs: {full['tt']:9.0f} ms)")
+        print(f"  N-SVD   {t_tk:8.1f} ms   frame with plan {t_tk + plan_med:8.1f} ms   "
+              f"(whole slices for the same pairs: {full['tucker']:9.0f} ms)")
+        print(f"  N-SVD / TT: {t_tk / t_tt:.2f}x decode, "
+              f"{(t_tk + plan_med) / (t_tt + plan_med):.2f}x frame; "
+              f"TT frame target < 200 ms: {'met' if t_tt + plan_med < 200 else 'MISSED'}")
+        ok &= t_tt + plan_med < 200
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
