@@ -103,10 +103,13 @@ def main(argv: list[str] | None = None) -> int:
     cams = cameras(a.frames + 1)
     plans = [render.plan(surf, c, light, views, lights, mode=a.mode) for c in cams]
     plan_ms = [p.stats["plan_ms"] for p in plans[1:]]
-    for dec in (tt, tk):  # frame 0 warms caches and code paths (TT builds its half-products)
-        if hasattr(dec, "warm_up"):
-            dec.warm_up(axis=2, queries=plans[0].queries.shape[0])
+    for name, dec in (("TT", tt), ("N-SVD", tk)):  # caches, upcasts, layouts: once
+        s = render.prepare(dec)
         render.decode(plans[0], dec)
+        cached = getattr(dec, "_left_cache", {})
+        extra = sum(a.nbytes for a in cached.values()) / 2**20 if cached else 0.0
+        print(f"  {name}: prepared in {s:.1f} s" + (f" (prefix cache {extra:.0f} MiB)"
+                                                   if extra else ""))
     print(f"load average {os.getloadavg()[0]:.2f} (2 cores); per frame: "
           f"{statistics.median(p.stats['texels_visible'] for p in plans[1:]):,.0f} visible "
           f"texels, {statistics.median(p.stats['queries'] for p in plans[1:]):,.0f} queries "

@@ -36,6 +36,18 @@ STATES: dict[str, tuple[dict[str, object], str | None, str]] = {
                             "draped cloth, and the spatial/angular error maps"),
     "05-charts": ({"view/layout": "tt", "view/tab": 2, "view/light": 40}, "both",
                   "rank profile and PSNR against size"),
+    "06-scene-sphere-light-left": ({"view/mesh": "sphere", "scene/on": "true",
+                                    "scene/azimuth": 200, "scene/elevation": 35}, "both",
+                                   "scene mode: per-texel view and light on a sphere"),
+    "07-scene-sphere-light-grazing": ({"view/mesh": "sphere", "scene/on": "true",
+                                       "scene/azimuth": 330, "scene/elevation": 10}, "both",
+                                      "scene mode: the light moved to a grazing angle"),
+    "08-scene-cloth-light-high": ({"view/mesh": "cloth", "scene/on": "true",
+                                   "scene/azimuth": 250, "scene/elevation": 60}, "both",
+                                  "scene mode: draped cloth under a high light"),
+    "09-scene-cloth-light-low": ({"view/mesh": "cloth", "scene/on": "true",
+                                  "scene/azimuth": 20, "scene/elevation": 20}, "both",
+                                 "scene mode: draped cloth, light low from the other side"),
 }
 
 

@@ -353,15 +353,14 @@ class SceneRenderer:
             if stale is not None and stale():
                 raise ttcore.Cancelled("a newer frame was requested")
             if isinstance(src, ttcore.Decomposition) and id(src) not in self._warm:
-                warm = getattr(src, "warm_up", None)
-                if warm is not None:
-                    warm(axis=2, queries=max(1000, plan.queries.shape[0]))
+                render.prepare(src)
                 self._warm.add(id(src))
             f = render.render(surf, src, camera, light, views, lights, frame_plan=plan,
                               fill=fill)
             images[slot] = f.image
             out["rgb"][slot] = display_rgb(f.image, encoding, peak)
             name = (labels or {}).get(slot, "")
+            name = "" if name in ("Original", "TT", "Tucker") else name  # the slot's title
             ms = f.decode_ms + f.compose_ms
             out["stats"][slot] = {"texels": f.texels, "ms": ms}
             out["captions"][slot] = (f"{name + ': ' if name else ''}{f.texels:,} texels "

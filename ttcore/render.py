@@ -64,7 +64,7 @@ from .btf.directions import Directions
 from .decompositions.base import Decomposition
 
 __all__ = ["MESHES", "Camera", "Frame", "Light", "Mesh", "Plan", "Surface", "bake", "bake_mesh",
-           "builtin_mesh", "compose", "decode", "plan", "render"]
+           "builtin_mesh", "compose", "decode", "plan", "prepare", "render"]
 
 log = logging.getLogger(__name__)
 
@@ -576,6 +576,49 @@ def plan(surface: Surface, camera: Camera, light: Light, views: Directions,
                "texels_distinct": int(np.unique(x_ * my + y_).size),
                "plan_ms": 1e3 * (time.perf_counter() - t0)}
     return p
+
+
+def prepare(source: Decomposition | np.ndarray, max_bytes: int = 256 * 2**20,
+            queries: int = 20_000) -> float:
+    """Get a decoder ready for frames: build what :meth:`~Decomposition.grouped_fibers` reuses.
+
+    A tensor train answers a frame with one row per query of the product of its
+    cores outside the grouped (colour, view, light) end - for a BTF in order
+    x, y, c, v, l the ``(x, y)`` prefix, ``X * Y * R`` values. Those rows cost
+    ``R_1 * R`` multiply-adds each when computed per query; cached once they are a
+    gather. This raises the train's :attr:`~ttcore.TensorTrain.cache_limit` so that
+    product fits when it takes at most ``max_bytes`` (float32), and builds it. Other
+    decoders are warmed with a small query (upcasts, layouts).
+
+    Returns
+    -------
+    float
+        Seconds spent.
+    """
+    t0 = time.perf_counter()
+    if not isinstance(source, Decomposition):
+        return 0.0
+    from .decompositions.tt import TensorTrain
+
+    if isinstance(source, TensorTrain):
+        cores = source.cores
+        dims = [c.shape[1] for c in cores]
+        pos = [source.order.index(a) for a in (2, 3, 4)] if source.ndim == 5 else []
+        if sorted(pos) == [2, 3, 4]:  # the grouped end is the suffix: cache the prefix
+            need = math.prod(dims[:2]) * cores[1].shape[2]
+        elif sorted(pos) == [0, 1, 2]:  # ... or the prefix: cache the suffix
+            need = math.prod(dims[3:]) * cores[3].shape[0]
+        else:
+            need = 0
+        if need and need * 4 <= max_bytes:
+            source.cache_limit = max(source.cache_limit, need)
+    idx = np.zeros((queries, source.ndim), dtype=np.intp)
+    rng = np.random.default_rng(0)
+    for a, n in enumerate(source.shape):
+        idx[:, a] = rng.integers(0, n, queries)
+    idx[:, 3:] = idx[: 1, 3:]  # one shared (v, l): the grouped path
+    source.grouped_fibers(idx, axis=2, by=(3, 4))
+    return time.perf_counter() - t0
 
 
 def decode(p: Plan, source: Decomposition | np.ndarray, colour_axis: int = 2) -> np.ndarray:

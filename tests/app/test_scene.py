@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import pyvista as pv
 
-from ttbtf_app.gui.scene import MESHES, SLOTS, Scene, make_mesh
+from ttbtf_app.gui.scene import MESHES, SLOTS, Scene, load_mesh, make_mesh
 
 
 @pytest.fixture
@@ -74,3 +74,42 @@ def test_layouts_and_mesh_changes_keep_textures(scene):
 def test_cameras_are_linked(scene):
     cams = {id(r.camera) for r in scene.plotter.renderers}
     assert len(cams) == 1
+
+
+def test_scene_mode_shows_atlas_coordinates_unlit_and_reports_camera_moves(scene):
+    scene.set_mesh("sphere")
+    tiled = scene.mesh.active_texture_coordinates.max(axis=0)
+    moves = []
+    scene.on_camera_changed = lambda: moves.append(1)
+    scene.set_scene_mode(True)
+    assert scene.scene_mode
+    atlas = scene.mesh.active_texture_coordinates
+    assert atlas.max() <= 1.0 + 1e-6 and tiled.max() > 1.5  # one atlas, not tiles
+    assert not scene._actors["tt"].prop.lighting  # the BTF holds the shading
+    cam = scene.camera_state()
+    vtk_cam = scene.plotter.renderers[0].camera
+    np.testing.assert_allclose(cam.position, vtk_cam.position)
+    assert cam.view_angle == vtk_cam.view_angle and 0 < cam.aspect < 2  # a narrow viewport
+    vtk_cam.Azimuth(30)
+    assert moves  # the window hears of every orbit
+    scene.set_scene_mode(False)
+    assert scene.mesh.active_texture_coordinates.max() > 1.5
+
+
+def test_load_mesh_checks_texture_coordinates(tmp_path):
+    sphere = pv.Sphere(theta_resolution=16, phi_resolution=8)
+    with pytest.raises(ValueError, match="no texture coordinates"):
+        sphere.save(tmp_path / "bare.vtp")
+        load_mesh(str(tmp_path / "bare.vtp"))
+    tiled = sphere.texture_map_to_sphere()
+    tiled.active_texture_coordinates = tiled.active_texture_coordinates * 3
+    tiled.save(tmp_path / "tiled.vtp")
+    with pytest.raises(ValueError, match=r"needs a UV atlas in \[0, 1\]"):
+        load_mesh(str(tmp_path / "tiled.vtp"))
+    (tmp_path / "junk.obj").write_text("this is not a mesh\n")
+    with pytest.raises(ValueError, match="junk.obj"):
+        load_mesh(str(tmp_path / "junk.obj"))
+    ok = sphere.texture_map_to_sphere()
+    ok.save(tmp_path / "ok.vtp")
+    m = load_mesh(str(tmp_path / "ok.vtp"))
+    assert m.triangles.shape[1] == 3 and np.abs(m.points).max() <= 0.5 + 1e-6

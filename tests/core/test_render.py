@@ -234,3 +234,16 @@ def test_tt_grouped_fibers_equal_fibers_in_any_mode_order(order):
     np.testing.assert_allclose(got, ref, atol=1e-5 * np.abs(ref).max())
     few = _shared_queries(20, 20)  # hardly any sharing: plain fibres
     np.testing.assert_allclose(tt.grouped_fibers(few, 2, (3, 4)), tt.fibers(few, 2), rtol=1e-6)
+
+
+def test_prepare_caches_the_tt_prefix_and_keeps_the_values():
+    tt = _tt()
+    idx = _shared_queries(300, 5)
+    before = tt.grouped_fibers(idx, 2, (3, 4))
+    tt.cache_limit = 1  # as if the (x, y) prefix were too large for the default limit
+    assert R.prepare(tt, max_bytes=1 << 20) >= 0 and 2 in tt._left_cache
+    np.testing.assert_allclose(tt.grouped_fibers(idx, 2, (3, 4)), before, rtol=1e-5, atol=1e-5)
+    small = _tt()
+    small.cache_limit = 1
+    R.prepare(small, max_bytes=16)  # not allowed the memory: no prefix cache
+    assert 2 not in small._left_cache

@@ -3,8 +3,11 @@
 :class:`Scene` drives any pyvista plotter with a ``(1, 4)`` subplot grid, so the same
 code runs in the window (a ``pyvistaqt.QtInteractor``) and in tests or scripts (an
 off-screen ``pyvista.Plotter``). The GUI thread calls it only with ready arrays: workers
-decode slices, the scene just uploads them as textures. The later scene mode (issue 9)
-replaces what computes the texture (per-texel directions on the mesh), not this upload path.
+decode slices, the scene just uploads them as textures. In scene mode
+(:meth:`Scene.set_scene_mode`) the workers render texture atlases per texel with
+:mod:`ttcore.render` instead (each visible texel at its own view and light direction);
+the mesh then carries its atlas coordinates and VTK's lighting is off (the BTF holds the
+shading), and the upload path stays the same.
 """
 
 from __future__ import annotations
