@@ -150,6 +150,7 @@ class MainWindow(QMainWindow):
         self._scene_timer.setInterval(10)  # gathers the camera's many Modified events
         self._scene_timer.timeout.connect(self.request_scene_frame)
         self._meshes: dict[str, Any] = {}  # loaded mesh files by combo key
+        self._scene_request: Any = None  # what the latest scene frame was asked for
         self._angular_task = Task(self)
         self._frame_task.failed.connect(lambda m: self._report_error("Cannot show the slice", m))
         self._angular_task.failed.connect(lambda m: self._report_error("Cannot compute the "
@@ -417,6 +418,11 @@ class MainWindow(QMainWindow):
         options = ses.SceneOptions(mode=self.scene_mode_combo.currentData(),
                                    texture=int(self.texture_combo.currentData()))
         mesh, key = self.scene.source_mesh, self.mesh_combo.currentData()
+        what = (id(ds), tuple((s, id(v)) for s, v in sources.items()), current, camera,
+                light, options, key)
+        if what == self._scene_request and self._scene_task.busy:
+            return  # the same frame is already on its way (e.g. a camera event without a move)
+        self._scene_request = what
         renderer = self._scene_renderer
         args = (mesh, key, sources, current, camera, light, ds.views, ds.lights, ds.encoding,
                 ds.peak, options, labels)
