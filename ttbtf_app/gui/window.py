@@ -429,15 +429,19 @@ class MainWindow(QMainWindow):
         self._scene_task.request(lambda stale: renderer.frame(*args, stale=stale),
                                  self._show_scene_frame)
 
-    def _show_scene_frame(self, frame: dict[str, Any]) -> None:
-        if self._closed or not self.scene.scene_mode:
-            return
+    def _upload(self, frame: dict[str, Any]) -> None:
+        """The GUI thread's part of a frame: hand the images to VTK and render."""
         for slot in SLOTS:
             caption = frame["captions"].get(slot, "")
             if slot == "original" and self.dataset is not None and self.dataset.btf is None:
                 caption = "(compressed file: no original)"
             self.scene.set_texture(slot, frame["rgb"].get(slot), caption)
         self.scene.render()
+
+    def _show_scene_frame(self, frame: dict[str, Any]) -> None:
+        if self._closed or not self.scene.scene_mode:
+            return
+        self._upload(frame)
         self.last_scene_frame = frame
         if "summary" in frame:
             self.status.showMessage(f"Scene: {frame['summary']}", 5000)
@@ -739,12 +743,7 @@ class MainWindow(QMainWindow):
     def _show_frame(self, frame: dict[str, Any]) -> None:
         if self._closed or self.scene.scene_mode:
             return
-        for slot in SLOTS:
-            caption = frame["captions"].get(slot, "")
-            if slot == "original" and self.dataset is not None and self.dataset.btf is None:
-                caption = "(compressed file: no original)"
-            self.scene.set_texture(slot, frame["rgb"].get(slot), caption)
-        self.scene.render()
+        self._upload(frame)
         v, l = frame["v"], frame["l"]  # noqa: E741
         spatial = frame["spatial"]
         if spatial is not None and self.current is not None:

@@ -23,7 +23,7 @@ import numpy as np
 import scipy.linalg.blas as blas
 from numpy.typing import ArrayLike, DTypeLike
 
-from .._validate import check_memory
+from .._validate import check_indices, check_memory
 
 __all__ = ["Decomposition", "balance_powers_of_two", "relative_difference"]
 
@@ -179,6 +179,15 @@ class Decomposition(abc.ABC):
             ``(M, shape[axis])`` values.
         """
         return self.fibers(indices, axis)
+
+    def _fibre_indices(self, indices: ArrayLike, axis: int) -> np.ndarray:
+        """Validated ``(M, N)`` query indices with column ``axis`` (kept whole) set to 0."""
+        idx = np.array(indices, copy=True)
+        if idx.ndim == 1 and idx.shape[0] == self.ndim:
+            idx = idx[None, :]
+        if idx.ndim == 2 and idx.shape[1] == self.ndim:
+            idx[:, axis] = 0
+        return check_indices(idx, self.shape)
 
     @abc.abstractmethod
     def slice(self, fixed: Mapping[int, int]) -> np.ndarray:

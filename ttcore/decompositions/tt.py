@@ -1620,12 +1620,7 @@ class TensorTrain(Decomposition):
             ``(M, shape[axis])``.
         """
         axis = self._check_axis(axis)
-        idx = np.array(indices, copy=True)
-        if idx.ndim == 1 and idx.shape[0] == self.ndim:
-            idx = idx[None, :]
-        if idx.ndim == 2 and idx.shape[1] == self.ndim:
-            idx[:, axis] = 0
-        idx = check_indices(idx, self.shape)
+        idx = self._fibre_indices(indices, axis)
         return self._eval_tt(idx[:, list(self._order)], fibre=self._pos[axis])
 
     def grouped_fibers(self, indices: ArrayLike, axis: int, by: Sequence[int]) -> np.ndarray:
@@ -1643,12 +1638,7 @@ class TensorTrain(Decomposition):
         groups = [self._check_axis(a) for a in by]
         if len(set(groups)) != len(groups) or axis in groups:
             raise ValueError(f"by must name distinct axes other than {axis}, got {list(by)}")
-        idx = np.array(indices, copy=True)
-        if idx.ndim == 1 and idx.shape[0] == self.ndim:
-            idx = idx[None, :]
-        if idx.ndim == 2 and idx.shape[1] == self.ndim:
-            idx[:, axis] = 0
-        idx = check_indices(idx, self.shape)
+        idx = self._fibre_indices(indices, axis)
         n_cores = len(self._cores)
         block = sorted({self._pos[a] for a in groups} | {self._pos[axis]})
         if block == list(range(n_cores - len(block), n_cores)):

@@ -965,12 +965,7 @@ class Tucker(Decomposition):
                 not 0 <= a < self.ndim or a == axis for a in groups):
             raise ValueError(f"by must name distinct axes other than {axis} in "
                              f"0..{self.ndim - 1}, got {list(by)}")
-        idx = np.array(indices, copy=True)
-        if idx.ndim == 1 and idx.shape[0] == self.ndim:
-            idx = idx[None, :]
-        if idx.ndim == 2 and idx.shape[1] == self.ndim:
-            idx[:, axis] = 0
-        idx = check_indices(idx, self.shape)
+        idx = self._fibre_indices(indices, axis)
         order, cost = best_order(self.ranks, self.shape, idx, groups)
         if not groups or cost >= idx.shape[0] * float(self.core.size):
             return self.fibers(idx, axis)
