@@ -137,7 +137,40 @@ def main(argv: list[str] | None = None) -> int:
               f"{(t_tk + plan_med) / (t_tt + plan_med):.2f}x frame; "
               f"TT frame target < 200 ms: {'met' if t_tt + plan_med < 200 else 'MISSED'}")
         ok &= t_tt + plan_med < 200
+    upload = upload_ms(render.render(surf, tt, cams[1], light, views, lights,
+                                     frame_plan=plans[1]).image)
+    if upload is not None:
+        print(f"GUI thread: texture upload + VTK render at {VIEW[0]} x {VIEW[1]} (off-screen): "
+              f"{upload:.1f} ms a frame")
     return 0 if ok else 1
+
+
+def upload_ms(image: np.ndarray, repeats: int = 5) -> float | None:
+    """What the GUI thread does per frame: hand the atlas to VTK and render (if available)."""
+    try:
+        import pyvista as pv
+
+        from ttbtf_app.gui.scene import make_mesh
+        from ttbtf_app.session import display_rgb
+    except ImportError:
+        return None
+    rgb = display_rgb(image, "srgb8")
+    p = pv.Plotter(off_screen=True, window_size=VIEW)
+    try:
+        actor = p.add_mesh(make_mesh("sphere", repeat=(1, 1)), texture=pv.Texture(rgb),
+                           lighting=False)
+        p.camera.position, p.camera.focal_point, p.camera.up = (0, -2.1, 0.5), (0, 0, 0), \
+            (0, 0, 1)
+        p.render()
+        times = []
+        for k in range(repeats):
+            t0 = time.perf_counter()
+            actor.texture = pv.Texture(np.ascontiguousarray(np.roll(rgb, k, axis=1)))
+            p.render()
+            times.append(1e3 * (time.perf_counter() - t0))
+        return statistics.median(times)
+    finally:
+        p.close()
 
 
 if __name__ == "__main__":
