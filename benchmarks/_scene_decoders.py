@@ -80,10 +80,27 @@ def decoders(size: int = 256, rebuild: bool = False
     return tt, tk, spent
 
 
+def tt_at(size: int, eps: float, rebuild: bool = False) -> codec.CompressedBTF:
+    """A TT-SVD of the material at ``eps`` (cached): a second, finer TT operating point."""
+    folder = _cache.cache_dir() / "scene-bench"
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / f"{MATERIAL}-{size}-tt-eps{eps:g}.ttbtf"
+    if path.exists() and not rebuild:
+        return tformat.load(path)
+    t0 = time.perf_counter()
+    tt = codec.compress(material(size), "tt", eps=eps)
+    tformat.save(path, tt)
+    log.info("TT at eps %g: %.2f dB, %s, %.0f s", eps, tt.metrics["psnr"], tt.ranks,
+             time.perf_counter() - t0)
+    return tt
+
+
 if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--size", type=int, default=256)
     ap.add_argument("--rebuild", action="store_true")
+    ap.add_argument("--extra-eps", type=float, default=None,
+                    help="also build a TT at this tolerance (bench_scene --extra-eps)")
     a = ap.parse_args()
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")
     tt, tk, spent = decoders(a.size, a.rebuild)
@@ -91,3 +108,5 @@ if __name__ == "__main__":
         m = c.metrics
         log.info("%s ranks %s psnr %.2f dB nbytes %d", c.method, c.ranks, m["psnr"], m["nbytes"])
     log.info("built in %s", spent)
+    if a.extra_eps is not None:
+        tt_at(a.size, a.extra_eps, a.rebuild)

@@ -36,7 +36,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from _scene_decoders import decoders  # noqa: E402
+from _scene_decoders import decoders, tt_at  # noqa: E402
 
 from ttcore import render  # noqa: E402
 
@@ -63,7 +63,7 @@ def blas_limits() -> list[tuple[str, contextlib.AbstractContextManager[object]]]
     return [("1 BLAS thread", threadpool_limits(1)), ("2 BLAS threads", threadpool_limits(2))]
 
 
-def slice_ms(dec: object, pairs: np.ndarray, n: int = 3) -> float:
+def slice_ms(dec: object, pairs: np.ndarray, n: int = 5) -> float:
     """Median ms to decode one whole (x, y, c) slice (at a few of the frame's pairs)."""
     times = []
     for v, l in pairs[:n]:  # noqa: E741
@@ -79,16 +79,21 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--texture", type=int, default=256, help="atlas texels per side")
     ap.add_argument("--frames", type=int, default=6)
     ap.add_argument("--mode", choices=("nearest", "interpolated"), default="nearest")
+    ap.add_argument("--extra-eps", type=float, default=None,
+                    help="also time a finer TT at this tolerance (no Tucker beside it)")
     a = ap.parse_args(argv)
 
     t0 = time.perf_counter()
     tt_c, tk_c, built = decoders(a.size)
-    tt, tk = tt_c.decoder, tk_c.decoder
+    tt = tt_c.decoder
+    compressed = [("TT", tt_c), ("N-SVD", tk_c)]
+    if a.extra_eps is not None:
+        compressed.append((f"TT {a.extra_eps:g}", tt_at(a.size, a.extra_eps)))
     print(f"material: synthetic corduroy {a.size} x {a.size} x 3 x 81 x 81 "
           f"({'built' if built else 'cached'} decoders, {time.perf_counter() - t0:.1f} s)")
-    for c in (tt_c, tk_c):
+    for name, c in compressed:
         m = c.metrics
-        print(f"  {c.method:6s} ranks {c.ranks}  PSNR {m['psnr']:.2f} dB  "
+        print(f"  {name:9s} ranks {c.ranks}  PSNR {m['psnr']:.2f} dB  "
               f"{m['nbytes'] / 2**20:.2f} MiB  ops/texel {m.get('ops_per_texel', 0):,.0f}")
     views, lights = tt_c.views, tt_c.lights
     sphere = render.builtin_mesh("sphere")
@@ -102,8 +107,9 @@ def main(argv: list[str] | None = None) -> int:
     light = render.Light.from_angles(225.0, 40.0)
     cams = cameras(a.frames + 1)
     plans = [render.plan(surf, c, light, views, lights, mode=a.mode) for c in cams]
-    plan_ms = [p.stats["plan_ms"] for p in plans[1:]]
-    for name, dec in (("TT", tt), ("N-SVD", tk)):  # caches, upcasts, layouts: once
+    plan_med = statistics.median(p.stats["plan_ms"] for p in plans[1:])
+    for name, c in compressed:  # caches, upcasts, layouts: once
+        dec = c.decoder
         s = render.prepare(dec)
         render.decode(plans[0], dec)
         cached = getattr(dec, "_left_cache", {})
@@ -114,25 +120,25 @@ def main(argv: list[str] | None = None) -> int:
           f"{statistics.median(p.stats['texels_visible'] for p in plans[1:]):,.0f} visible "
           f"texels, {statistics.median(p.stats['queries'] for p in plans[1:]):,.0f} queries "
           f"in {statistics.median(p.stats['pairs'] for p in plans[1:]):,.0f} (view, light) "
-          f"pairs; plan {statistics.median(plan_ms):.0f} ms (numpy, shared by the methods)")
+          f"pairs; plan {plan_med:.0f} ms (numpy, shared by the methods)")
     ok = True
+    pairs = np.unique(plans[1].queries[:, 3:5], axis=0)
     for label, limit in blas_limits():
-        res: dict[str, list[float]] = {"tt": [], "tucker": []}
+        res: dict[str, list[float]] = {name: [] for name, _ in compressed}
         with limit:
-            for p in plans[1:]:
-                for name, dec in (("tt", tt), ("tucker", tk)):
-                    f = render.render(surf, dec, cams[0], light, views, lights, frame_plan=p)
+            for cam, p in zip(cams[1:], plans[1:], strict=True):
+                for name, c in compressed:
+                    f = render.render(surf, c.decoder, cam, light, views, lights, frame_plan=p)
                     res[name].append(f.decode_ms + f.compose_ms)
-            pairs = np.unique(plans[1].queries[:, 3:5], axis=0)
-            full = {n: slice_ms(d, pairs) * len(pairs) for n, d in (("tt", tt), ("tucker", tk))}
-        t_tt, t_tk = statistics.median(res["tt"]), statistics.median(res["tucker"])
-        plan_med = statistics.median(plan_ms)
-        print(f"[{label}] decode + compose per frame (median of {len(res['tt'])}, "
+            full = {name: slice_ms(c.decoder, pairs) * len(pairs) for name, c in compressed}
+        med = {name: statistics.median(v) for name, v in res.items()}
+        print(f"[{label}] decode + compose per frame (median of {a.frames}, "
               f"load {os.getloadavg()[0]:.2f}):")
-        print(f"  TT      {t_tt:8.1f} ms   frame with plan {t_tt + plan_med:8.1f} ms   "
-              f"(whole slices for the same pairs: {full['tt']:9.0f} ms)")
-        print(f"  N-SVD   {t_tk:8.1f} ms   frame with plan {t_tk + plan_med:8.1f} ms   "
-              f"(whole slices for the same pairs: {full['tucker']:9.0f} ms)")
+        for name, _ in compressed:
+            print(f"  {name:9s} {med[name]:8.1f} ms   frame with plan "
+                  f"{med[name] + plan_med:8.1f} ms   (whole slices for the same "
+                  f"{len(pairs)} pairs: {full[name]:8.0f} ms)")
+        t_tt, t_tk = med["TT"], med["N-SVD"]
         print(f"  N-SVD / TT: {t_tk / t_tt:.2f}x decode, "
               f"{(t_tk + plan_med) / (t_tt + plan_med):.2f}x frame; "
               f"TT frame target < 200 ms: {'met' if t_tt + plan_med < 200 else 'MISSED'}")

@@ -131,14 +131,14 @@ class Camera:
     def to_surface(self, points: NDArray[np.float64]) -> NDArray[np.float64]:
         """Unit vectors from ``points`` (M, 3) towards the camera (the view directions)."""
         if self.parallel:
-            f = self.basis()[0]
+            f = self.basis()[0].astype(points.dtype)
             return np.broadcast_to(-f, points.shape).copy()
-        return _normalize_rows(np.asarray(self.position, _F) - points)
+        return _normalize_rows(np.asarray(self.position, points.dtype) - points)
 
     def in_view(self, points: NDArray[np.float64], margin: float = 0.02) -> NDArray[np.bool_]:
         """Whether ``points`` (M, 3) lie inside the view frustum (enlarged by ``margin``)."""
-        f, r, u = self.basis()
-        d = points - np.asarray(self.position, _F)
+        f, r, u = (e.astype(points.dtype) for e in self.basis())
+        d = points - np.asarray(self.position, points.dtype)
         z, x, y = d @ f, d @ r, d @ u
         if self.parallel:
             half_h = np.full(z.shape, self.parallel_scale)
@@ -172,9 +172,9 @@ class Light:
     def to_light(self, points: NDArray[np.float64]) -> NDArray[np.float64]:
         """Unit vectors from ``points`` (M, 3) towards the light."""
         if self.position is None:
-            d = _unit(self.direction, "the light direction")
+            d = _unit(self.direction, "the light direction").astype(points.dtype)
             return np.broadcast_to(d, points.shape).copy()
-        return _normalize_rows(np.asarray(self.position, _F) - points)
+        return _normalize_rows(np.asarray(self.position, points.dtype) - points)
 
 
 @dataclass(frozen=True, eq=False)
@@ -192,17 +192,17 @@ class Surface:
     texel
         ``(K, 2)`` BTF texel ``(x, y)`` each sample shows.
     position, normal, tangent, bitangent
-        ``(K, 3)`` world position and orthonormal frame ``(t, b, n)`` per sample.
+        ``(K, 3)`` float32 world position and orthonormal frame ``(t, b, n)`` per sample.
     """
 
     shape: tuple[int, int]
     material: tuple[int, int]
     atlas: NDArray[np.intp]
     texel: NDArray[np.intp]
-    position: NDArray[np.float64]
-    normal: NDArray[np.float64]
-    tangent: NDArray[np.float64]
-    bitangent: NDArray[np.float64]
+    position: NDArray[np.float32]
+    normal: NDArray[np.float32]
+    tangent: NDArray[np.float32]
+    bitangent: NDArray[np.float32]
 
     def __len__(self) -> int:
         return int(self.atlas.size)
@@ -442,8 +442,10 @@ def bake(points: ArrayLike, triangles: ArrayLike, uv: ArrayLike, size: tuple[int
     muv = interp(t) * np.asarray(repeat, _F)
     xs = np.floor(muv[:, 0] * mx).astype(np.intp) % mx
     ys = np.floor(muv[:, 1] * my).astype(np.intp) % my
+    f32 = np.float32  # frames are computed in float32: ample for directions, half the traffic
     return Surface((h, w), (mx, my), (rr * w + cc)[sel].astype(np.intp),
-                   np.stack([xs, ys], 1), pos, n, tu, b)
+                   np.stack([xs, ys], 1), pos.astype(f32), n.astype(f32), tu.astype(f32),
+                   b.astype(f32))
 
 
 @dataclass(eq=False)
@@ -539,24 +541,27 @@ def plan(surface: Surface, camera: Camera, light: Light, views: Directions,
     ll = local(light.to_light(pos[vis]))
     cos_l = ll[:, 2]
     lit = cos_l > 0
-    fade = np.ones(vis.size)
+    fade = np.ones(vis.size, np.float32)
     if beyond == "fade":
         c75 = math.cos(math.radians(MAX_THETA))
-        fade = np.where(cos_l >= c75 * (1 - 1e-9), 1.0, np.clip(cos_l / c75, 0.0, 1.0))
+        fade = np.where(cos_l >= c75 * (1 - 1e-6), 1.0, np.clip(cos_l / c75, 0.0, 1.0))
         if encoding == "srgb8":
             fade = fade ** (1 / 2.2)
     li = np.flatnonzero(lit)
     vi, vw = _map(views, lv[li], mode, k, sharpness)
     lj, lw = _map(lights, ll[li], mode, k, sharpness)
     kv, kl = vi.shape[1], lj.shape[1]
-    # every (texel, view choice, light choice) contribution
-    v_idx = np.repeat(vi, kl, axis=1).reshape(-1)
-    l_idx = np.tile(lj, (1, kv)).reshape(-1)
-    wgt = (np.repeat(vw, kl, axis=1) * np.tile(lw, (1, kv))).reshape(-1)
-    rows = np.repeat(li, kv * kl)
-    wgt = wgt * fade[li].repeat(kv * kl)
+    if kv == kl == 1:  # nearest: one contribution per lit texel
+        rows, v_idx, l_idx, wgt = li, vi[:, 0], lj[:, 0], fade[li]
+    else:  # every (texel, view choice, light choice) contribution
+        v_idx = np.repeat(vi, kl, axis=1).reshape(-1)
+        l_idx = np.tile(lj, (1, kv)).reshape(-1)
+        wgt = (np.repeat(vw, kl, axis=1) * np.tile(lw, (1, kv))).reshape(-1)
+        rows = np.repeat(li, kv * kl)
+        wgt = wgt * fade[li].repeat(kv * kl)
     keep = wgt > 1e-6
-    rows, v_idx, l_idx, wgt = rows[keep], v_idx[keep], l_idx[keep], wgt[keep]
+    if not keep.all():
+        rows, v_idx, l_idx, wgt = rows[keep], v_idx[keep], l_idx[keep], wgt[keep]
     xy = surface.texel[vis[rows]]
     mx, my = surface.material
     nl = len(lights)

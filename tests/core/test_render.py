@@ -185,7 +185,7 @@ def test_bake_refuses_bad_input():
 def test_builtin_meshes_bake_to_right_handed_outward_frames(name):
     s = R.bake_mesh(R.builtin_mesh(name), (64, 64), (8, 8))
     assert len(s) > 0.9 * 64 * 64
-    np.testing.assert_allclose(np.cross(s.tangent, s.bitangent), s.normal, atol=1e-9)
+    np.testing.assert_allclose(np.cross(s.tangent, s.bitangent), s.normal, atol=1e-6)
     if name in ("sphere", "cylinder"):
         radial = s.position.copy()
         if name == "cylinder":
