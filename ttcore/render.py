@@ -163,8 +163,15 @@ class Light:
 
     @classmethod
     def from_angles(cls, azimuth: float, elevation: float) -> Light:
-        """A distant light at ``azimuth`` (degrees from +x towards +y) and ``elevation``
-        (degrees above the xy plane) in world coordinates."""
+        """A distant light from azimuth and elevation in world coordinates.
+
+        Parameters
+        ----------
+        azimuth
+            Degrees from +x towards +y.
+        elevation
+            Degrees above the xy plane (negative: below it).
+        """
         a, e = math.radians(azimuth), math.radians(elevation)
         return cls(direction=(math.cos(e) * math.cos(a), math.cos(e) * math.sin(a),
                               math.sin(e)))
@@ -248,9 +255,20 @@ def _grid(points: NDArray[np.float64], u: NDArray[np.float64], v: NDArray[np.flo
 
 
 def builtin_mesh(name: str) -> Mesh:
-    """One of :data:`MESHES`: a unit square ``"plane"`` (z = 0, normal +z), a ``"sphere"``
-    (radius 0.5), a ``"cylinder"`` (open, radius 0.35) or a ``"cloth"`` (a square sheet
-    draped over a round table in folds)."""
+    """A built-in grid mesh with atlas texture coordinates and its default tiling.
+
+    Parameters
+    ----------
+    name
+        One of :data:`MESHES`: a unit square ``"plane"`` (z = 0, normal +z), a
+        ``"sphere"`` (radius 0.5), a ``"cylinder"`` (open, radius 0.35) or a ``"cloth"``
+        (a square sheet draped over a round table in folds).
+
+    Raises
+    ------
+    ValueError
+        For any other name.
+    """
     if name == "plane":
         nu = nv = 2
         u, v = np.meshgrid(np.linspace(0, 1, nu), np.linspace(0, 1, nv), indexing="xy")
