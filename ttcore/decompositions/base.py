@@ -159,10 +159,11 @@ class Decomposition(abc.ABC):
         of once per query. The values are those of :meth:`fibers` (to rounding),
         in the order of ``indices``.
 
-        The base implementation is :meth:`fibers` itself: right for a tensor
-        train, whose batch access already gathers shared prefix and suffix
-        products and multiplies once per distinct index of the cores between.
-        :class:`~ttcore.Tucker` overrides it.
+        The base implementation is :meth:`fibers` itself (nothing shared is
+        exploited); :class:`~ttcore.TensorTrain` (the cores of ``by`` and
+        ``axis`` contracted once per group when they sit at one end of the
+        train) and :class:`~ttcore.Tucker` (a trie over the grouped modes)
+        override it.
 
         Parameters
         ----------
