@@ -502,10 +502,23 @@ class Plan:
 
 def _map(dirs: Directions, local: NDArray[np.floating], mode: Mode, k: int, sharpness: float
          ) -> tuple[NDArray[np.intp], NDArray[np.float64]]:
-    if mode == "nearest":  # Directions.nearest in float32: the same choice, half the traffic
-        cos = local.astype(np.float32) @ dirs.vectors.T.astype(np.float32)
+    q = _normalize_rows(local.astype(np.float32))
+    cos = q @ dirs.vectors.T.astype(np.float32)  # float32: the same choices, half the traffic
+    if mode == "nearest":  # Directions.nearest
         return np.argmax(cos, axis=1).reshape(-1, 1), np.ones((local.shape[0], 1))
-    return dirs.nearest_k(local, k, sharpness=sharpness)
+    k = max(1, min(int(k), len(dirs)))
+    if k > 4:
+        return dirs.nearest_k(local, k, sharpness=sharpness)
+    # Directions.nearest_k by k rounds of argmax (much faster than argpartition for small k)
+    rows = np.arange(cos.shape[0])
+    idx = np.empty((cos.shape[0], k), np.intp)
+    best = np.empty((cos.shape[0], k), np.float64)
+    for j in range(k):
+        idx[:, j] = np.argmax(cos, axis=1)
+        best[:, j] = cos[rows, idx[:, j]]
+        cos[rows, idx[:, j]] = -np.inf
+    w = np.exp(sharpness * (best - 1.0))
+    return idx, w / w.sum(axis=1, keepdims=True)
 
 
 def plan(surface: Surface, camera: Camera, light: Light, views: Directions,

@@ -247,3 +247,13 @@ def test_prepare_caches_the_tt_prefix_and_keeps_the_values():
     small.cache_limit = 1
     R.prepare(small, max_bytes=16)  # not allowed the memory: no prefix cache
     assert 2 not in small._left_cache
+
+
+def test_interpolated_mapping_matches_directions_nearest_k():
+    rng = np.random.default_rng(11)
+    local = rng.standard_normal((500, 3))
+    local[:, 2] = np.abs(local[:, 2])
+    idx, w = R._map(D81, local, "interpolated", 3, 80.0)
+    ref_idx, ref_w = D81.nearest_k(local, 3, sharpness=80.0)
+    np.testing.assert_array_equal(np.sort(idx, axis=1), np.sort(ref_idx, axis=1))
+    np.testing.assert_allclose(np.sort(w, axis=1), np.sort(ref_w, axis=1), rtol=1e-4, atol=1e-6)
