@@ -64,13 +64,14 @@ def blas_limits() -> list[tuple[str, contextlib.AbstractContextManager[object]]]
 
 
 def slice_ms(dec: object, pairs: np.ndarray, n: int = 5) -> float:
-    """Median ms to decode one whole (x, y, c) slice (at a few of the frame's pairs)."""
+    """Best-of-``n`` ms to decode one whole (x, y, c) slice (at a few of the frame's pairs;
+    the best, as single slices are short enough for other processes to swamp)."""
     times = []
     for v, l in pairs[:n]:  # noqa: E741
         t0 = time.perf_counter()
         dec.slice({3: int(v), 4: int(l)})  # type: ignore[attr-defined]
         times.append(1e3 * (time.perf_counter() - t0))
-    return statistics.median(times)
+    return min(times)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -136,8 +137,8 @@ def main(argv: list[str] | None = None) -> int:
               f"load {os.getloadavg()[0]:.2f}):")
         for name, _ in compressed:
             print(f"  {name:9s} {med[name]:8.1f} ms   frame with plan "
-                  f"{med[name] + plan_med:8.1f} ms   (whole slices for the same "
-                  f"{len(pairs)} pairs: {full[name]:8.0f} ms)")
+                  f"{med[name] + plan_med:8.1f} ms   (whole slices for frame 1's "
+                  f"{len(pairs)} pairs instead: {full[name]:7.0f} ms)")
         t_tt, t_tk = med["TT"], med["N-SVD"]
         print(f"  N-SVD / TT: {t_tk / t_tt:.2f}x decode, "
               f"{(t_tk + plan_med) / (t_tt + plan_med):.2f}x frame; "
