@@ -23,7 +23,7 @@ import numpy as np
 import scipy.linalg.blas as blas
 from numpy.typing import ArrayLike, DTypeLike
 
-from .._validate import check_memory
+from .._validate import check_indices, check_memory
 
 __all__ = ["Decomposition", "balance_powers_of_two", "relative_difference"]
 
@@ -149,6 +149,46 @@ class Decomposition(abc.ABC):
         numpy.ndarray
             ``(M, shape[axis])`` values.
         """
+
+    def grouped_fibers(self, indices: ArrayLike, axis: int, by: Sequence[int]) -> np.ndarray:
+        """:meth:`fibers` for a batch whose queries share indices on the axes ``by``.
+
+        A renderer asks for many texels seen under a few hundred (view, light)
+        pairs: ``by=(3, 4)`` says so, and a decoder may then contract what the
+        queries of one group share once per distinct index combination instead
+        of once per query. The values are those of :meth:`fibers` (to rounding),
+        in the order of ``indices``.
+
+        The base implementation is :meth:`fibers` itself (nothing shared is
+        exploited); :class:`~ttcore.TensorTrain` (the cores of ``by`` and
+        ``axis`` contracted once per group when they sit at one end of the
+        train) and :class:`~ttcore.Tucker` (a trie over the grouped modes)
+        override it.
+
+        Parameters
+        ----------
+        indices
+            ``(M, N)`` integer array; the entry at ``axis`` is ignored.
+        axis
+            The axis that is kept whole.
+        by
+            Axes (not ``axis``) whose indices many queries share.
+
+        Returns
+        -------
+        numpy.ndarray
+            ``(M, shape[axis])`` values.
+        """
+        return self.fibers(indices, axis)
+
+    def _fibre_indices(self, indices: ArrayLike, axis: int) -> np.ndarray:
+        """Validated ``(M, N)`` query indices with column ``axis`` (kept whole) set to 0."""
+        idx = np.array(indices, copy=True)
+        if idx.ndim == 1 and idx.shape[0] == self.ndim:
+            idx = idx[None, :]
+        if idx.ndim == 2 and idx.shape[1] == self.ndim:
+            idx[:, axis] = 0
+        return check_indices(idx, self.shape)
 
     @abc.abstractmethod
     def slice(self, fixed: Mapping[int, int]) -> np.ndarray:
