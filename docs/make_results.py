@@ -121,6 +121,9 @@ def render(obj: dict[str, Any], charts: list[str], sweeps: dict[str, Any] | None
          f"{math.prod(shape) / (256 ** 2 * 3 * 81 * 81) * 100:.2g} % of a full UBO2003 "
          "BTF. The full-size run (`ttbtf bench table1`, no `--size`) is still to be done; "
          "absolute sizes, times and ranks do not carry over, ratios only roughly.\n"),
+        (f"> **Unfinished.** This run covers {', '.join(r['material'] for r in results)} "
+         "so far; the commands below were stopped before the other materials.\n"
+         if obj.get("unfinished") else ""),
         "Produced by:",
         "",
         "```",
@@ -198,10 +201,29 @@ def render(obj: dict[str, Any], charts: list[str], sweeps: dict[str, Any] | None
     return "\n".join(lines)
 
 
+def _run(d: Path) -> dict[str, Any]:
+    """A run's ``table1.json``, or what an unfinished run has kept (``table1.partial.json``).
+
+    A partial run lacks the summary fields; they are filled in here (the machine as it is
+    now, the time its materials took) and ``unfinished`` is set.
+    """
+    done = d / "table1.json"
+    if done.is_file():
+        return json.loads(done.read_text(encoding="utf-8"))
+    part = json.loads((d / "table1.partial.json").read_text(encoding="utf-8"))
+    results = part["results"]
+    return {"suite": "table1", "command": part["command"] + " (unfinished)",
+            "materials": [r["material"] for r in results],
+            "shape": results[0]["shape"] if results else None, "results": results,
+            "sweeps": part.get("sweeps", {}), "machine": t1.machine(),
+            "seconds": sum(r["seconds"] for r in results), "unfinished": True}
+
+
 def merge(parts: list[dict[str, Any]]) -> dict[str, Any]:
     """One ``table1.json`` object from the outputs of several runs over disjoint materials."""
     if not parts:
         raise ValueError("nothing to merge")
+    parts = [p for p in parts if p["results"]]
     shapes = {tuple(p["shape"]) for p in parts}
     if len(shapes) != 1:
         raise ValueError(f"runs of different shapes cannot be merged: {sorted(shapes)}")
@@ -217,6 +239,7 @@ def merge(parts: list[dict[str, Any]]) -> dict[str, Any]:
             "sweeps": {k: v for p in parts for k, v in p["sweeps"].items()},
             "machine": machine, "seconds": max(p["seconds"] for p in parts),
             "seconds_total": sum(p["seconds"] for p in parts), "parts": len(parts),
+            "unfinished": any(p.get("unfinished") for p in parts),
             "markdown": t1.to_markdown(results)}
 
 
@@ -242,8 +265,7 @@ def main() -> None:
                     help="merge the table1.json of these runs into --results first")
     args = ap.parse_args()
     if args.merge:
-        merged = merge([json.loads((d / "table1.json").read_text(encoding="utf-8"))
-                        for d in args.merge])
+        merged = merge([_run(d) for d in args.merge])
         merged["merged_from"] = [d.as_posix() for d in args.merge]
         write_merged(merged, args.results)
     obj = json.loads((args.results / "table1.json").read_text(encoding="utf-8"))
