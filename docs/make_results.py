@@ -5,6 +5,11 @@ Usage::
     PYTHONPATH=. python -m ttbtf_app bench table1 --size 32 --out docs/results
     PYTHONPATH=. python docs/make_results.py [--results docs/results] [--out docs/RESULTS.md]
 
+A run split into several commands (one per group of materials, e.g. in parallel)
+is merged first: ``--merge DIR1 DIR2 ...`` reads each ``DIRk/table1.json`` and
+writes the combined ``table1.json``, ``table1.md`` and ``table1.csv`` (materials in
+the order given) into ``--results``.
+
 The table, the comparisons with the seed paper's claims and the charts come from
 ``DIR/table1.json`` (the command's output); nothing is typed in by hand except the
 explanations around them.
@@ -23,6 +28,7 @@ import matplotlib
 matplotlib.use("Agg")
 
 from ttbtf_app.charts import write_sweep_charts  # noqa: E402
+from ttcore.bench import table1 as t1  # noqa: E402
 
 #: The seed paper's Table 1 (UBO2003, 256 x 256 x 3 x 81 x 81): T_R speed-up of TT(1) and
 #: TT(2) over N-SVD, TT(1) size / N-SVD size, TT(2) PSNR gain (computed from its rows).
@@ -78,8 +84,25 @@ def claims(results: list[dict[str, Any]]) -> list[str]:
     ]
 
 
-def render(obj: dict[str, Any], charts: list[str]) -> str:
-    """RESULTS.md from the command's JSON output and the chart file names."""
+def _shape(shape: list[int]) -> str:
+    return " x ".join(map(str, shape))
+
+
+def _ratios(obj: dict[str, Any]) -> str:
+    """The Tucker sweep's compression ratios, from the points' algorithm labels."""
+    ks = sorted({float(p["algorithm"].split("1:")[1]) for pts in obj["sweeps"].values()
+                 for p in pts if p["method"] == "tucker" and "1:" in p["algorithm"]},
+                reverse=True)
+    return ", ".join(f"{k:g}:1" for k in ks) or "no ratios"
+
+
+def render(obj: dict[str, Any], charts: list[str], sweeps: dict[str, Any] | None = None
+           ) -> str:
+    """RESULTS.md from the command's JSON output and the chart file names.
+
+    ``sweeps`` is the run the sweeps come from when it is not ``obj`` (a smaller size).
+    """
+    sw = obj if sweeps is None else sweeps
     results = obj["results"]
     shape = obj["shape"]
     m = obj["machine"]
@@ -98,18 +121,25 @@ def render(obj: dict[str, Any], charts: list[str]) -> str:
          f"{math.prod(shape) / (256 ** 2 * 3 * 81 * 81) * 100:.2g} % of a full UBO2003 "
          "BTF. The full-size run (`ttbtf bench table1`, no `--size`) is still to be done; "
          "absolute sizes, times and ranks do not carry over, ratios only roughly.\n"),
+        (f"> **Unfinished.** This run covers {', '.join(r['material'] for r in results)} "
+         "so far; the commands below were stopped before the other materials.\n"
+         if obj.get("unfinished") else ""),
         "Produced by:",
         "",
         "```",
-        obj["command"],
-        "PYTHONPATH=. python docs/make_results.py",
+        *obj["command"].split("; "),
+        "PYTHONPATH=. python docs/make_results.py" + "".join(
+            f" --merge {' '.join(obj['merged_from'])}" for _ in [0] if obj.get("merged_from")),
         "```",
         "",
         f"Machine: {m['cpu']}, {m['cpus']} cores shared with other jobs (load average "
         f"{m.get('load_average')} at the end), {m['platform']}; Python {m['python']}, "
         f"numpy {m['numpy']} ({m.get('blas', '?')}, threads "
         f"{m.get('blas_threads') or 'default'}), scipy {m['scipy']}, ttbtf {m['ttbtf']}. "
-        f"The run took {obj['seconds'] / 60:.1f} min.",
+        + (f"The run took {obj['seconds'] / 60:.1f} min." if obj.get("parts", 1) == 1 else
+         f"The run was split into {obj['parts']} commands run side by side (separated by "
+         f"`;` above); they took {obj['seconds'] / 60:.1f} min wall time, "
+         f"{obj['seconds_total'] / 60:.1f} min in all."),
         "",
         "## Method",
         "",
@@ -130,11 +160,15 @@ def render(obj: dict[str, Any], charts: list[str]) -> str:
         "after the float16 cast.",
         "- **T_D**: wall time of the decomposition (for TT(1)/TT(2): the TT-SVD plus the "
         "rounding, not the search). **T_R**: ms per texel with its 3 colours, 1000 random "
-        "texels decoded in one batch (median of up to 3 repeats) from float32 copies of the "
-        "coefficients. **Operations**: sums plus products per texel, counted as the paper. "
+        "texels decoded in one batch from float32 copies of the coefficients, the BLAS held "
+        "to one thread for both methods (`ttcore.codec.time_random_access`; a renderer "
+        "decodes on one worker thread), best of 5 batches after an untimed first call (on a "
+        "shared machine other jobs only ever slow a run down). **T_R single** (in the CSV): "
+        "the same texels one call each, which adds Python's per-call overhead of some "
+        "microseconds. **Operations**: sums plus products per texel, counted as the paper. "
         "**ns / op** = T_R / operations and **GFLOP/s** = operations / T_R: how close "
-        "decoding runs to the machine's arithmetic rate (a 2-core Xeon peaks at tens of "
-        "GFLOP/s in float32).",
+        "decoding runs to the machine's arithmetic rate (float32 GEMM reaches 150-290 "
+        "GFLOP/s on both cores of this machine, about half that on one).",
         "",
         "## Table 1",
         "",
@@ -148,10 +182,15 @@ def render(obj: dict[str, Any], charts: list[str]) -> str:
         "",
         "## Sweeps",
         "",
+        ("" if sw is obj else
+         f"> **The sweeps are at {_shape(sw['shape'])}**, not the table's size: each "
+         "Tucker point is a full HOSVD + 3 HOOI, which at full size on this shared machine "
+         "would have taken hours more per material. Produced by "
+         f"`{sw['command']}`; the rings mark that run's own Table-1 rows.\n"),
         "One TT-SVD at a tight tolerance per material, rounded to each tolerance of the "
         "sweep (so a point's T_D is that TT-SVD plus its rounding: it grows slightly as the "
         "tolerance loosens, unlike a fresh TT-SVD per point, which would get faster); Tucker "
-        "ranks of the paper's shape for 200:1 ... 6:1, each a full HOSVD + 3 HOOI. Rings "
+        f"ranks of the paper's shape for {_ratios(sw)}, each a full HOSVD + 3 HOOI. Rings "
         "mark the three Table-1 rows. Raw numbers: `results/sweep_<material>.csv`; the whole "
         "run: `results/table1.json`, `results/table1.csv`.",
         "",
@@ -162,6 +201,57 @@ def render(obj: dict[str, Any], charts: list[str]) -> str:
     return "\n".join(lines)
 
 
+def _run(d: Path) -> dict[str, Any]:
+    """A run's ``table1.json``, or what an unfinished run has kept (``table1.partial.json``).
+
+    A partial run lacks the summary fields; they are filled in here (the machine as it is
+    now, the time its materials took) and ``unfinished`` is set.
+    """
+    done = d / "table1.json"
+    if done.is_file():
+        return json.loads(done.read_text(encoding="utf-8"))
+    part = json.loads((d / "table1.partial.json").read_text(encoding="utf-8"))
+    results = part["results"]
+    return {"suite": "table1", "command": part["command"] + " (unfinished)",
+            "materials": [r["material"] for r in results],
+            "shape": results[0]["shape"] if results else None, "results": results,
+            "sweeps": part.get("sweeps", {}), "machine": t1.machine(),
+            "seconds": sum(r["seconds"] for r in results), "unfinished": True}
+
+
+def merge(parts: list[dict[str, Any]]) -> dict[str, Any]:
+    """One ``table1.json`` object from the outputs of several runs over disjoint materials."""
+    if not parts:
+        raise ValueError("nothing to merge")
+    parts = [p for p in parts if p["results"]]
+    shapes = {tuple(p["shape"]) for p in parts}
+    if len(shapes) != 1:
+        raise ValueError(f"runs of different shapes cannot be merged: {sorted(shapes)}")
+    names = [n for p in parts for n in p["materials"]]
+    if len(set(names)) != len(names):
+        raise ValueError(f"a material appears in more than one run: {names}")
+    results = [r for p in parts for r in p["results"]]
+    loads = [p["machine"].get("load_average") for p in parts]
+    machine = dict(parts[-1]["machine"], load_average=max(
+        (tuple(a) for a in loads if a), default=None))
+    return {"suite": "table1", "command": "; ".join(p["command"] for p in parts),
+            "materials": names, "shape": list(shapes.pop()), "results": results,
+            "sweeps": {k: v for p in parts for k, v in p["sweeps"].items()},
+            "machine": machine, "seconds": max(p["seconds"] for p in parts),
+            "seconds_total": sum(p["seconds"] for p in parts), "parts": len(parts),
+            "unfinished": any(p.get("unfinished") for p in parts),
+            "markdown": t1.to_markdown(results)}
+
+
+def write_merged(obj: dict[str, Any], out: Path) -> None:
+    """The merged run's ``table1.json``, ``.md`` and ``.csv`` in ``out``."""
+    out.mkdir(parents=True, exist_ok=True)
+    t1.write_csv(out / "table1.csv", [r for res in obj["results"] for r in res["rows"]])
+    (out / "table1.md").write_text(obj["markdown"] + "\n", encoding="utf-8")
+    (out / "table1.json").write_text(json.dumps(obj, indent=1, allow_nan=False) + "\n",
+                                     encoding="utf-8")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     here = Path(__file__).parent
@@ -169,24 +259,39 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=here / "RESULTS.md")
     ap.add_argument("--notes", type=Path, default=here / "results" / "notes.md",
                     help="hand-written discussion appended at the end (optional)")
+    ap.add_argument("--sweeps", type=Path, metavar="DIR",
+                    help="take the sweeps and charts from this run (e.g. a smaller size)")
+    ap.add_argument("--merge", type=Path, nargs="+", metavar="DIR",
+                    help="merge the table1.json of these runs into --results first")
     args = ap.parse_args()
+    if args.merge:
+        merged = merge([_run(d) for d in args.merge])
+        merged["merged_from"] = [d.as_posix() for d in args.merge]
+        write_merged(merged, args.results)
     obj = json.loads((args.results / "table1.json").read_text(encoding="utf-8"))
+    sw = (obj if args.sweeps is None else
+          json.loads((args.sweeps / "table1.json").read_text(encoding="utf-8")))
     charts = []
-    for res in obj["results"]:
+    for res in sw["results"]:
         name = res["material"]
         stem = args.results / f"sweep_{name}"
-        write_sweep_charts(stem, obj["sweeps"].get(name, []), res["rows"],
-                           title=f"{name} {' x '.join(map(str, res['shape']))}")
+        if sw is not obj:               # keep the raw sweep numbers beside the charts
+            t1.write_csv(stem.with_suffix(".csv"), sw["sweeps"].get(name, []))
+        write_sweep_charts(stem, sw["sweeps"].get(name, []), res["rows"],
+                           title=f"{name} {_shape(res['shape'])}")
         charts.append((name, stem.with_suffix(".png").relative_to(args.out.parent).as_posix()))
-    text = render(obj, charts)
+    text = render(obj, charts, None if sw is obj else sw)
     peers = args.results / "peers.md"
     if peers.is_file():
         text += ("\n## Peers\n\n`PYTHONPATH=. python benchmarks/bench_table1_peers.py` on the "
-                 "same tensors: tensorly's `tensor_train` at ttcore's TT ranks, teneva's `svd` "
-                 "at the same tolerance (its own ranks), tensorly's `tucker` (HOSVD init, 3 "
-                 "iterations) at the N-SVD ranks. Time ratios are peer / ttcore (above 1: "
-                 "ttcore faster), error differences peer - ttcore (relative Frobenius error, "
-                 "before float16 storage).\n\n" + peers.read_text(encoding="utf-8") + "\n")
+                 "same materials at the size given in the table (tensorly holds float64 "
+                 "copies, so a full-size BTF is out of its reach), with the N-SVD's spatial "
+                 "ranks scaled to that size: tensorly's `tensor_train` at ttcore's TT "
+                 "ranks, teneva's `svd` at the same tolerance (its own ranks), tensorly's "
+                 "`tucker` (HOSVD init, 3 iterations) at the N-SVD ranks. Time ratios are "
+                 "peer / ttcore (above 1: ttcore faster), error differences peer - ttcore "
+                 "(relative Frobenius error, before float16 storage).\n\n"
+                 + peers.read_text(encoding="utf-8") + "\n")
     if args.notes.is_file():
         text += "\n" + args.notes.read_text(encoding="utf-8")
     args.out.write_text(text.rstrip("\n") + "\n", encoding="utf-8")
