@@ -20,6 +20,8 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -128,8 +130,7 @@ def render(obj: dict[str, Any], charts: list[str], sweeps: dict[str, Any] | None
         "",
         "```",
         *obj["command"].split("; "),
-        "PYTHONPATH=. python docs/make_results.py" + "".join(
-            f" --merge {' '.join(obj['merged_from'])}" for _ in [0] if obj.get("merged_from")),
+        " ".join(["PYTHONPATH=. python docs/make_results.py", *sys.argv[1:]]),
         "```",
         "",
         f"Machine: {m['cpu']}, {m['cpus']} cores shared with other jobs (load average "
@@ -186,13 +187,16 @@ def render(obj: dict[str, Any], charts: list[str], sweeps: dict[str, Any] | None
          f"> **The sweeps are at {_shape(sw['shape'])}**, not the table's size: each "
          "Tucker point is a full HOSVD + 3 HOOI, which at full size on this shared machine "
          "would have taken hours more per material. Produced by "
-         f"`{sw['command']}`; the rings mark that run's own Table-1 rows.\n"),
+         f"`{sw['command']}` (its table, notes and raw sweep numbers: "
+         f"`{sw.get('where', 'its directory')}/`); the rings mark that run's own Table-1 "
+         "rows.\n"),
         "One TT-SVD at a tight tolerance per material, rounded to each tolerance of the "
         "sweep (so a point's T_D is that TT-SVD plus its rounding: it grows slightly as the "
         "tolerance loosens, unlike a fresh TT-SVD per point, which would get faster); Tucker "
         f"ranks of the paper's shape for {_ratios(sw)}, each a full HOSVD + 3 HOOI. Rings "
-        "mark the three Table-1 rows. Raw numbers: `results/sweep_<material>.csv`; the whole "
-        "run: `results/table1.json`, `results/table1.csv`.",
+        "mark the three Table-1 rows. Raw numbers: "
+        f"`{sw.get('where', 'results')}/sweep_<material>.csv`; the whole run: "
+        "`results/table1.json`, `results/table1.csv`.",
         "",
     ]
     for name, path in charts:
@@ -266,17 +270,15 @@ def main() -> None:
     args = ap.parse_args()
     if args.merge:
         merged = merge([_run(d) for d in args.merge])
-        merged["merged_from"] = [d.as_posix() for d in args.merge]
         write_merged(merged, args.results)
     obj = json.loads((args.results / "table1.json").read_text(encoding="utf-8"))
     sw = (obj if args.sweeps is None else
-          json.loads((args.sweeps / "table1.json").read_text(encoding="utf-8")))
+          dict(json.loads((args.sweeps / "table1.json").read_text(encoding="utf-8")),
+               where=Path(os.path.relpath(args.sweeps, args.out.parent)).as_posix()))
     charts = []
     for res in sw["results"]:
         name = res["material"]
         stem = args.results / f"sweep_{name}"
-        if sw is not obj:               # keep the raw sweep numbers beside the charts
-            t1.write_csv(stem.with_suffix(".csv"), sw["sweeps"].get(name, []))
         write_sweep_charts(stem, sw["sweeps"].get(name, []), res["rows"],
                            title=f"{name} {_shape(res['shape'])}")
         charts.append((name, stem.with_suffix(".png").relative_to(args.out.parent).as_posix()))

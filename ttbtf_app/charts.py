@@ -40,6 +40,14 @@ def _style(method: str) -> dict[str, Any]:
     return METHOD_STYLE.get(str(method), _OTHER)
 
 
+def _bytes_label(v: float, _pos: Any = None) -> str:
+    """A tick label for a byte count: 500 B, 20 kB, 1.5 MB, 2 GB (powers of 1000)."""
+    for unit, scale in (("GB", 1e9), ("MB", 1e6), ("kB", 1e3)):
+        if v >= scale:
+            return f"{v / scale:.3g} {unit}"
+    return f"{v:.3g} B"
+
+
 def _finite(v: Any) -> bool:
     try:
         return v is not None and bool(np.isfinite(float(v)))
@@ -92,10 +100,12 @@ def speed_accuracy(ax: Any, results: Sequence[Record],
     if log:
         ax.set_xscale("log")
         # ticks at 1, 2, 5 per decade with short labels; minor labels collide on short ranges
-        ax.xaxis.set_major_locator(LogLocator(base=10, subs=(1.0, 2.0, 5.0)))
-        ax.xaxis.set_major_formatter(FuncFormatter(lambda v, _pos: f"{v:.3g}"))
-        ax.xaxis.set_minor_formatter(NullFormatter())
         xs_all = [float(r[x]) for r in results if _finite(r.get(x)) and float(r[x]) > 0]
+        wide = bool(xs_all) and max(xs_all) / min(xs_all) > 100   # 1-2-5 ticks would collide
+        ax.xaxis.set_major_locator(LogLocator(base=10, subs=(1.0,) if wide else (1.0, 2.0, 5.0)))
+        ax.xaxis.set_major_formatter(FuncFormatter(_bytes_label if x == "nbytes"
+                                                   else lambda v, _pos: f"{v:.3g}"))
+        ax.xaxis.set_minor_formatter(NullFormatter())
         if xs_all:
             lo, hi = min(xs_all), max(xs_all)
             if hi / lo < 10:  # show at least a decade so the points are not at the edges

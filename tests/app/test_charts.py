@@ -104,3 +104,15 @@ def test_write_sweep_charts_writes_png_and_svg(tmp_path):
     assert [p.suffix for p in paths] == [".png", ".svg"]
     assert paths[0].read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert b"<svg" in paths[1].read_bytes()[:2000]
+
+
+def test_size_axis_labels_bytes_in_readable_units():
+    assert [charts._bytes_label(v) for v in (500, 2e4, 1.5e6, 2e9)] == [
+        "500 B", "20 kB", "1.5 MB", "2 GB"]
+    wide = [dict(RECORDS[0], id=k, nbytes=n) for k, n in enumerate((3e3, 4e5, 6e6))]
+    fig, ax = plt.subplots()
+    charts.speed_accuracy(ax, wide, x="nbytes")
+    fig.canvas.draw()
+    labels = [t.get_text() for t in ax.get_xticklabels() if t.get_text()]
+    assert "10 kB" in labels and "1 MB" in labels and "2 kB" not in labels  # decades only
+    plt.close(fig)
