@@ -547,20 +547,30 @@ def _truncate_rand(mat: _Matrix, norm2: float | None, rel: float, max_rank: int 
                        "rand32" if gdtype == np.float32 else "rand64", same_values=False)
 
 
-def _truncate_svd(mat: _Matrix, rel: float, max_rank: int | None,
-                  dtype: np.dtype, progress: ProgressCallback | None, label: str) -> _Truncation:
-    """Exact float64 SVD truncation (tight tolerances, where a Gram would lose the tail)."""
+def _dense_svd(mat: Any, progress: ProgressCallback | None, label: str
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``(A, U, s, V^T)``: ``mat`` (``.shape``, ``.dense(dtype)``) as float64 and its SVD.
+
+    The memory is checked first; gesdd can fail to converge, gesvd is slower but robust.
+    """
     m, n = mat.shape
-    s = min(m, n)
-    check_memory(8 * (m * n * 2 + s * (m + n) + s * s), f"{label} (exact SVD {m} x {n})")
+    k = min(m, n)
+    check_memory(8 * (m * n * 2 + k * (m + n) + k * k), f"{label} (exact SVD {m} x {n})")
     report(progress, 0.1, f"{label}: exact SVD ({m} x {n})")
     a = mat.dense(np.dtype(np.float64))
     try:
-        u, sv, _ = scipy.linalg.svd(a, full_matrices=False, check_finite=False,
-                                    lapack_driver="gesdd")
-    except np.linalg.LinAlgError:  # gesdd can fail to converge; gesvd is slower but robust
-        u, sv, _ = scipy.linalg.svd(a, full_matrices=False, check_finite=False,
-                                    lapack_driver="gesvd")
+        u, sv, vt = scipy.linalg.svd(a, full_matrices=False, check_finite=False,
+                                     lapack_driver="gesdd")
+    except np.linalg.LinAlgError:
+        u, sv, vt = scipy.linalg.svd(a, full_matrices=False, check_finite=False,
+                                     lapack_driver="gesvd")
+    return a, u, sv, vt
+
+
+def _truncate_svd(mat: _Matrix, rel: float, max_rank: int | None,
+                  dtype: np.dtype, progress: ProgressCallback | None, label: str) -> _Truncation:
+    """Exact float64 SVD truncation (tight tolerances, where a Gram would lose the tail)."""
+    a, u, sv, _ = _dense_svd(mat, progress, label)
     norm2 = _sq_norm(a)
     allowance = rel * norm2
     r, capped = _select_rank(sv ** 2, norm2, allowance, max_rank)
@@ -696,17 +706,7 @@ def _truncate_right(op: _Rows, norm2: float | None, rel: float, max_rank: int | 
 def _right_svd(op: _Rows, rel: float, max_rank: int | None, dtype: np.dtype,
                progress: ProgressCallback | None, label: str) -> _RightTruncation:
     """Exact float64 SVD ``M = C V^T`` (tight tolerances; the fallback)."""
-    m, n = op.shape
-    s = min(m, n)
-    check_memory(8 * (m * n * 2 + s * (m + n) + s * s), f"{label} (exact SVD {m} x {n})")
-    report(progress, 0.1, f"{label}: exact SVD ({m} x {n})")
-    a = op.dense(np.dtype(np.float64))
-    try:
-        _, sv, vt = scipy.linalg.svd(a, full_matrices=False, check_finite=False,
-                                     lapack_driver="gesdd")
-    except np.linalg.LinAlgError:
-        _, sv, vt = scipy.linalg.svd(a, full_matrices=False, check_finite=False,
-                                     lapack_driver="gesvd")
+    a, _, sv, vt = _dense_svd(op, progress, label)
     norm2 = _sq_norm(a)
     r, capped = _select_rank(sv ** 2, norm2, rel * norm2, max_rank)
     v = np.ascontiguousarray(vt[:r].T)
