@@ -136,7 +136,8 @@ def run(job: str, args: argparse.Namespace, size: int, **extra: Any) -> dict[str
         proc = subprocess.run(cmd, capture_output=True, text=True, env=env,
                               timeout=args.timeout)
     except subprocess.TimeoutExpired:
-        return {"job": job, "failed": f"timed out after {args.timeout} s"}
+        return {"job": job, "failed": f"timed out after {args.timeout:.0f} s",
+                "timed_out": True}
     wall = time.perf_counter() - t0
     if proc.returncode != 0:
         tail = (proc.stderr.strip().splitlines() or ["?"])[-1]
@@ -225,7 +226,11 @@ def main() -> int:
                 continue
             peer = run(job, args, s, **{key: ours["ranks"]})
             print(_line(peer), flush=True)
-            if "failed" not in peer:
+            if peer.get("timed_out"):       # still a measurement: a lower bound on the ratio
+                print(f"    {label} speed-up over tensorly.{peer_name}: more than "
+                      f"{args.timeout / ours['seconds']:.1f}x (it did not finish in "
+                      f"{args.timeout:.0f} s)")
+            elif "failed" not in peer:
                 print(f"    {label} speed-up over tensorly.{peer_name}: "
                       f"{peer['seconds'] / ours['seconds']:.1f}x; error {ours['error']:.5f} vs "
                       f"{peer['error']:.5f}; peak RSS {ours['peak_rss_gib']:.2f} vs "

@@ -546,6 +546,7 @@ def bench_table1(args: argparse.Namespace) -> dict[str, Any]:
     if ratios is not None and not all(k > 1 for k in ratios):
         raise UsageError(f"--sweep-ratios values must exceed 1, got {args.sweep_ratios!r}")
     command = "ttbtf " + " ".join(sys.argv[1:] if args.argv is None else args.argv)
+    earlier = _earlier_rows(args.rows_from) if args.rows_from else {}
     results, sweeps = [], {}
     t0 = time.perf_counter()
     with _progress(args) as bar:
@@ -556,10 +557,20 @@ def bench_table1(args: argparse.Namespace) -> dict[str, Any]:
             btf = open_input(one, scaled(sub, 0.0, 0.05))
             ranks = (None if args.tucker_ranks is None
                      else _ints(args.tucker_ranks, "--tucker-ranks", 5))
-            res, _ = t1.table1(btf, ranks, progress=scaled(sub, 0.05, 0.6 if args.sweep
-                                                            else 1.0),
-                               psnr=args.tucker_psnr, min_ratio=args.min_ratio,
-                               fallback_ratio=args.tucker_ratio)
+            res = earlier.get(btf.name)
+            if res is not None:
+                if list(res["shape"]) != list(btf.shape):
+                    raise UsageError(
+                        f"--rows-from {args.rows_from}: the rows of {btf.name} were measured "
+                        f"at {_shape(res['shape'])}, this run is {_shape(btf.shape)}; use the "
+                        "same --size (and cuts), or leave --rows-from out to measure them")
+                res = dict(res, rows_from=str(args.rows_from))
+                log.info("table1 %s: rows taken from %s", btf.name, args.rows_from)
+            else:
+                res, _ = t1.table1(btf, ranks, progress=scaled(sub, 0.05, 0.6 if args.sweep
+                                                                else 1.0),
+                                   psnr=args.tucker_psnr, min_ratio=args.min_ratio,
+                                   fallback_ratio=args.tucker_ratio)
             results.append(res)
             if args.sweep:
                 kw: dict[str, Any] = {} if eps is None else {"tt_eps": eps}
@@ -595,6 +606,24 @@ def bench_table1(args: argparse.Namespace) -> dict[str, Any]:
                                             f"{_shape(res['shape'])}")
         obj["files"] = [str(f) for f in files]
     return obj
+
+
+def _earlier_rows(path: str) -> dict[str, dict[str, Any]]:
+    """Table-1 results by material from an earlier run's ``table1.json`` (or partial file)."""
+    p = Path(path)
+    if p.is_dir():
+        p = p / "table1.json"
+    try:
+        obj = json.loads(p.read_text(encoding="utf-8"))
+        found = {str(r["material"]): r for r in obj["results"]
+                 if {"shape", "rows", "vs_tucker"} <= set(r)}
+    except FileNotFoundError:
+        raise UsageError(f"--rows-from {path}: no such file; give the table1.json (or the "
+                         "--out folder) of an earlier 'ttbtf bench table1' run") from None
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise UsageError(f"--rows-from {path}: not the table1.json of a 'ttbtf bench table1' "
+                         f"run ({exc.__class__.__name__}: {exc})") from None
+    return found
 
 
 def _table1_text(obj: dict[str, Any]) -> str:
@@ -754,6 +783,9 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--tucker-ratio", type=float, default=25.0, metavar="K",
                    help="... else the largest paper-shaped ranks within K:1 (default 25)")
     g.add_argument("--tucker-ranks", metavar="R,R,3,r,r", help="N-SVD ranks instead")
+    g.add_argument("--rows-from", metavar="FILE", help="take the table rows of materials "
+                   "found in this earlier run's table1.json (or --out folder) instead of "
+                   "measuring them again; sweeps and charts still run")
     g.add_argument("--no-sweep", dest="sweep", action="store_false",
                    help="only the table, no TT/Tucker sweeps")
     g.add_argument("--no-charts", dest="charts", action="store_false",

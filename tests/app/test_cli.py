@@ -193,6 +193,32 @@ def test_bench_table1_writes_the_table_and_sweeps(work):
     assert r.returncode == 0 and "| stone | TT (1) |" in r.stdout and "machine:" in r.stdout
 
 
+def test_bench_table1_rows_from_an_earlier_run(work):
+    """--rows-from keeps an earlier run's rows (no re-measuring) and still runs the sweeps."""
+    first = work / "rows"
+    ok_json("bench", "table1", *TINY, "--materials", "stone", "--no-sweep", "--out", str(first))
+    before = json.loads((first / "table1.json").read_text())["results"][0]
+    out = work / "sweeps"
+    obj = ok_json("bench", "table1", *TINY, "--materials", "stone,corduroy", "--out", str(out),
+                  "--rows-from", str(first), "--sweep-eps", "0.1,0.2", "--sweep-ratios", "50")
+    stone, corduroy = obj["results"]
+    assert stone["rows"] == before["rows"] and stone["rows_from"] == str(first)
+    assert "rows_from" not in corduroy and len(corduroy["rows"]) == 3   # measured afresh
+    assert set(obj["sweeps"]) == {"stone", "corduroy"}
+    assert (out / "sweep_stone.png").stat().st_size > 0
+    # rows measured at another size are refused, and nothing is written
+    bad = work / "bad"
+    r = ttbtf("bench", "table1", "--size", "10", "--views", "0:81:10", "--lights", "0:81:10",
+              "--materials", "stone", "--rows-from", str(first / "table1.json"), "--out", str(bad))
+    failed(r, 2, "measured at")
+    assert not (bad / "table1.json").exists()
+    failed(ttbtf("bench", "table1", *TINY, "--rows-from", str(work / "nothing.json")), 2,
+           "no such file")
+    (work / "junk.json").write_text("[1, 2]")
+    failed(ttbtf("bench", "table1", *TINY, "--rows-from", str(work / "junk.json")), 2,
+           "not the table1.json")
+
+
 def test_bench_table1_rejects_a_bad_sweep():
     failed(ttbtf("bench", "table1", *TINY, "--sweep-eps", "0.1,2"), 2, "--sweep-eps")
     failed(ttbtf("bench", "table1", *TINY, "--sweep-ratios", "25,0.5"), 2, "--sweep-ratios")
