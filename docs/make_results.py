@@ -184,6 +184,13 @@ def render(obj: dict[str, Any], charts: list[str], sweeps: dict[str, Any] | None
         "## Sweeps",
         "",
         ("" if sw is obj else
+         f"> **The sweeps come from a second command at the same size**, `{sw['command']}`, "
+         "which took the table rows above from the first run's `table1.json` instead of "
+         f"measuring them again (its output: `{sw.get('where', 'its directory')}/`). It ran "
+         f"on a quieter machine (load average {sw['machine'].get('load_average')} at the end) "
+         "and with the streamed Tucker of `ttcore` as it is now, so its N-SVD 1:25 point, "
+         "the table's N-SVD ranks, shows the current Tucker T_D.\n"
+         if list(sw["shape"]) == list(obj["shape"]) else
          f"> **The sweeps are at {_shape(sw['shape'])}**, not the table's size: each "
          "Tucker point is a full HOSVD + 3 HOOI, which at full size on this shared machine "
          "would have taken hours more per material. Produced by "

@@ -210,6 +210,21 @@ def test_tucker_grouped_fibers_equal_fibers(by):
                                atol=1e-5 * np.abs(ref).max())
 
 
+@pytest.mark.parametrize("dims", [(81, 81), (3, 81, 81), (2**31, 2**31, 5)])
+def test_distinct_rows_is_unique_by_rows(dims):
+    """The packed-integer grouping equals numpy's row-wise unique, also past int64 packing."""
+    from ttcore.decompositions.base import distinct_rows
+
+    rng = np.random.default_rng(3)
+    pool = np.column_stack([rng.integers(0, d, 40) for d in dims])
+    cols = pool[rng.integers(0, 40, 2000)]
+    keys, inverse = distinct_rows(cols, dims)
+    ref_keys, ref_inverse = np.unique(cols, axis=0, return_inverse=True)
+    np.testing.assert_array_equal(keys, ref_keys)
+    np.testing.assert_array_equal(inverse, ref_inverse.reshape(-1))
+    np.testing.assert_array_equal(keys[inverse], cols)
+
+
 def test_grouped_fibers_arguments_are_checked():
     tt, tk = _tt(), _tucker()
     idx = _shared_queries(50, 3)

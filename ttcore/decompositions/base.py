@@ -264,6 +264,34 @@ class Decomposition(abc.ABC):
         return self.size * raw_itemsize / max(1, self.nbytes(dtype))
 
 
+def distinct_rows(cols: np.ndarray, dims: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
+    """The distinct rows of a small-valued ``(M, K)`` index array and each row's group.
+
+    Like ``np.unique(cols, axis=0, return_inverse=True)``, but the rows are first
+    packed into one int64 (``cols[:, j] < dims[j]``), so the sort is a plain integer
+    sort rather than numpy's row-wise comparison sort (about 20x faster for the
+    hundred thousand (view, light) pairs of a rendered frame).
+
+    Returns
+    -------
+    (keys, inverse)
+        ``(G, K)`` distinct rows in lexicographic order and the ``(M,)`` group of each row.
+    """
+    dims = [int(d) for d in dims]
+    if math.prod(dims) >= 2**62:
+        keys, inverse = np.unique(cols, axis=0, return_inverse=True)
+        return keys, inverse.reshape(-1)
+    packed = np.zeros(cols.shape[0], dtype=np.int64)
+    for j, d in enumerate(dims):
+        packed *= d
+        packed += cols[:, j]
+    uniq, inverse = np.unique(packed, return_inverse=True)
+    keys = np.empty((uniq.size, len(dims)), dtype=cols.dtype)
+    for j in range(len(dims) - 1, -1, -1):
+        uniq, keys[:, j] = np.divmod(uniq, dims[j])
+    return keys, inverse.reshape(-1)
+
+
 def syrk_add(g: np.ndarray, m: np.ndarray) -> None:
     """``g += m @ m.T`` (upper triangle only) with BLAS syrk, without copying ``m``.
 

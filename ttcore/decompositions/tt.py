@@ -70,6 +70,7 @@ from ..progress import ProgressCallback, report, with_eta
 from .base import (
     Decomposition,
     balance_powers_of_two,
+    distinct_rows,
     relative_difference,
     symmetrize_upper,
     syrk_add,
@@ -1663,8 +1664,7 @@ class TensorTrain(Decomposition):
             return self.fibers(idx, axis)
         t = idx[:, list(self._order)]
         gpos = sorted(self._pos[a] for a in groups)
-        keys, inverse = np.unique(t[:, gpos], axis=0, return_inverse=True)
-        inverse = inverse.reshape(-1)
+        keys, inverse = distinct_rows(t[:, gpos], [self._fcores[p].shape[1] for p in gpos])
         if len(keys) * 4 > t.shape[0]:
             return self.fibers(idx, axis)
         f = self._pos[axis]
