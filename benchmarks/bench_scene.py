@@ -80,6 +80,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--texture", type=int, default=256, help="atlas texels per side")
     ap.add_argument("--frames", type=int, default=6)
     ap.add_argument("--mode", choices=("nearest", "interpolated"), default="nearest")
+    ap.add_argument("--mesh", choices=("sphere", "cloth"), default="sphere",
+                    help="the cloth's folds hide parts of it: the depth test's case")
     ap.add_argument("--extra-eps", type=float, default=None,
                     help="also time a finer TT at this tolerance (no Tucker beside it)")
     a = ap.parse_args(argv)
@@ -97,12 +99,12 @@ def main(argv: list[str] | None = None) -> int:
         print(f"  {name:9s} ranks {c.ranks}  PSNR {m['psnr']:.2f} dB  "
               f"{m['nbytes'] / 2**20:.2f} MiB  ops/texel {m.get('ops_per_texel', 0):,.0f}")
     views, lights = tt_c.views, tt_c.lights
-    sphere = render.builtin_mesh("sphere")
+    mesh = render.builtin_mesh(a.mesh)
     tiles = a.texture / a.size
     t0 = time.perf_counter()
-    surf = render.bake_mesh(sphere, (a.texture, a.texture), (a.size, a.size),
+    surf = render.bake_mesh(mesh, (a.texture, a.texture), (a.size, a.size),
                             repeat=(tiles, tiles))
-    print(f"atlas {a.texture} x {a.texture} on a sphere ({len(surf):,} texels, material "
+    print(f"atlas {a.texture} x {a.texture} on a {a.mesh} ({len(surf):,} texels, material "
           f"tiled {tiles:g} x {tiles:g}), baked in {1e3 * (time.perf_counter() - t0):.0f} ms; "
           f"view {VIEW[0]} x {VIEW[1]}, mode {a.mode}")
     light = render.Light.from_angles(225.0, 40.0)
@@ -119,7 +121,10 @@ def main(argv: list[str] | None = None) -> int:
                                                    if extra else ""))
     print(f"load average {os.getloadavg()[0]:.2f} (2 cores); per frame: "
           f"{statistics.median(p.stats['texels_visible'] for p in plans[1:]):,.0f} visible "
-          f"texels, {statistics.median(p.stats['queries'] for p in plans[1:]):,.0f} queries "
+          f"texels (and "
+          f"{statistics.median(p.stats['texels_occluded'] for p in plans[1:]):,.0f} facing the "
+          f"camera but hidden by the depth test), "
+          f"{statistics.median(p.stats['queries'] for p in plans[1:]):,.0f} queries "
           f"in {statistics.median(p.stats['pairs'] for p in plans[1:]):,.0f} (view, light) "
           f"pairs; plan {plan_med:.0f} ms (numpy, shared by the methods)")
     ok = True

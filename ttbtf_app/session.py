@@ -376,6 +376,8 @@ class SceneRenderer:
             out["captions"]["error"] = f"{(labels or {}).get(current, current)}, RMS 0 - " \
                                        f"{vmax:.1f}"
         st = plan.stats
-        out["summary"] = (f"{st['texels_visible']:,} of {len(surf):,} texels visible, "
+        hidden = (f" ({st['texels_occluded']:,} hidden by nearer parts)"
+                  if st.get("texels_occluded") else "")
+        out["summary"] = (f"{st['texels_visible']:,} of {len(surf):,} texels visible{hidden}, "
                           f"{st['pairs']:,} (view, light) pairs, plan {st['plan_ms']:.0f} ms")
         return out

@@ -43,9 +43,12 @@ Conventions
   the encoded value is scaled by that factor to the power 1/2.2).
   ``beyond="clamp"`` uses the 75-degree samples unscaled instead. A light below
   the horizon leaves the texel black (0) and is not decoded.
-* Visibility is conservative: texels facing the camera (``n . w_v > -horizon``)
-  and inside the frustum are decoded even if other parts of the mesh hide them
-  (no depth test), so a frame never lacks a texel it shows.
+* Visibility is conservative: a texel is decoded when it faces the camera
+  (``n . w_v > -horizon``), lies inside the frustum and is not clearly behind
+  another part of the mesh. The depth test (:func:`depth_buffer`, ``depth=`` rows)
+  hides a texel only when it lies behind the nearest surface at every pixel within
+  one of its own, so a frame never lacks a texel it shows; it may decode a few
+  hidden ones next to an occluder's silhouette.
 """
 
 from __future__ import annotations
@@ -64,7 +67,7 @@ from .btf.directions import Directions
 from .decompositions.base import Decomposition
 
 __all__ = ["MESHES", "Camera", "Frame", "Light", "Mesh", "Plan", "Surface", "bake", "bake_mesh",
-           "builtin_mesh", "compose", "decode", "plan", "prepare", "render"]
+           "builtin_mesh", "compose", "decode", "depth_buffer", "plan", "prepare", "render"]
 
 log = logging.getLogger(__name__)
 
@@ -135,6 +138,23 @@ class Camera:
             return np.broadcast_to(-f, points.shape).copy()
         return _normalize_rows(np.asarray(self.position, points.dtype) - points)
 
+    def project(self, points: NDArray[np.floating]
+                ) -> tuple[NDArray[np.floating], NDArray[np.floating], NDArray[np.floating]]:
+        """Screen coordinates of ``points`` (M, 3): ``(sx, sy, depth)``.
+
+        ``sx`` and ``sy`` run from -1 to 1 across the viewport (``sy`` upwards);
+        ``depth`` is the distance along the view direction (for a perspective camera
+        only points with ``depth > 0`` have meaningful ``sx, sy``).
+        """
+        f, r, u = (e.astype(points.dtype) for e in self.basis())
+        d = points - np.asarray(self.position, points.dtype)
+        z, x, y = d @ f, d @ r, d @ u
+        if self.parallel:
+            half_h = np.asarray(self.parallel_scale, points.dtype)
+        else:
+            half_h = np.where(z > 0, z, 1.0) * math.tan(math.radians(self.view_angle) / 2)
+        return x / (half_h * self.aspect), y / half_h, z
+
     def in_view(self, points: NDArray[np.float64], margin: float = 0.02) -> NDArray[np.bool_]:
         """Whether ``points`` (M, 3) lie inside the view frustum (enlarged by ``margin``)."""
         f, r, u = (e.astype(points.dtype) for e in self.basis())
@@ -200,6 +220,9 @@ class Surface:
         ``(K, 2)`` BTF texel ``(x, y)`` each sample shows.
     position, normal, tangent, bitangent
         ``(K, 3)`` float32 world position and orthonormal frame ``(t, b, n)`` per sample.
+    occluders
+        The mesh's ``(P, 3)`` float32 vertices and ``(T, 3)`` triangles, for the depth
+        test of :func:`plan` (``None``: no depth test).
     """
 
     shape: tuple[int, int]
@@ -210,6 +233,7 @@ class Surface:
     normal: NDArray[np.float32]
     tangent: NDArray[np.float32]
     bitangent: NDArray[np.float32]
+    occluders: tuple[NDArray[np.float32], NDArray[np.intp]] | None = None
 
     def __len__(self) -> int:
         return int(self.atlas.size)
@@ -341,6 +365,123 @@ def _vertex_tangents(p: NDArray[np.float64], tri: NDArray[np.intp], uv: NDArray[
     return out_u, out_v
 
 
+def _raster(tx: NDArray[np.float64], ty: NDArray[np.float64], size: tuple[int, int],
+            max_samples: int, what: str
+            ) -> tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.intp], NDArray[np.float64]]:
+    """The grid points (integer ``(row, column)`` in ``size``) inside each triangle.
+
+    ``tx``, ``ty``: ``(T, 3)`` vertex columns and rows in grid units (point ``(r, c)`` at
+    ``(c, r)``). Returns the triangle, row, column and ``(n, 3)`` barycentric weights of
+    every covered point, in triangle order (a point shared by triangles appears once per
+    triangle).
+
+    Raises
+    ------
+    ValueError
+        When the triangles' bounding boxes hold more than ``max_samples`` points.
+    """
+    h, w = size
+    c0 = np.clip(np.ceil(tx.min(1) - 1e-9), 0, w - 1).astype(np.intp)
+    c1 = np.clip(np.floor(tx.max(1) + 1e-9), -1, w - 1).astype(np.intp)
+    r0 = np.clip(np.ceil(ty.min(1) - 1e-9), 0, h - 1).astype(np.intp)
+    r1 = np.clip(np.floor(ty.max(1) + 1e-9), -1, h - 1).astype(np.intp)
+    bw = np.maximum(c1 - c0 + 1, 0)
+    bh = np.maximum(r1 - r0 + 1, 0)
+    counts = bw * bh
+    total = int(counts.sum())
+    if total > max_samples:
+        raise ValueError(f"the mesh's triangles cover {total:,} {what} candidates, more than "
+                         f"{max_samples:,}; use a smaller {'atlas' if what == 'texel' else what}")
+    tid = np.repeat(np.arange(tx.shape[0]), counts)
+    k = np.arange(total) - np.repeat(np.cumsum(counts) - counts, counts)
+    cc = c0[tid] + k % np.maximum(bw[tid], 1)
+    rr = r0[tid] + k // np.maximum(bw[tid], 1)
+    ax, ay = tx[tid, 0], ty[tid, 0]
+    e1x, e1y = tx[tid, 1] - ax, ty[tid, 1] - ay
+    e2x, e2y = tx[tid, 2] - ax, ty[tid, 2] - ay
+    den = e1x * e2y - e2x * e1y
+    qx, qy = cc - ax, rr - ay
+    safe = np.where(np.abs(den) > 1e-12, den, np.inf)
+    l1 = (qx * e2y - e2x * qy) / safe
+    l2 = (e1x * qy - qx * e1y) / safe
+    l0 = 1.0 - l1 - l2
+    tol = -1e-9
+    inside = np.flatnonzero((np.abs(den) > 1e-12) & (l0 >= tol) & (l1 >= tol) & (l2 >= tol))
+    return (tid[inside], rr[inside], cc[inside],
+            np.stack([l0[inside], l1[inside], l2[inside]], 1))
+
+
+def depth_buffer(camera: Camera, points: ArrayLike, triangles: ArrayLike, rows: int = 256,
+                 max_samples: int = 1 << 23) -> NDArray[np.float64] | None:
+    """The nearest depth of a triangle mesh per pixel of a ``rows``-high view of ``camera``.
+
+    The buffer has ``rows`` rows and ``round(rows * aspect)`` columns; a pixel holds the
+    smallest :meth:`Camera.project` depth of the triangles covering its centre (``inf``
+    where none does). Depth is interpolated exactly across a triangle (``1 / depth``
+    is linear on the screen of a perspective camera). Triangles reaching behind a
+    perspective camera or outside its clipping range are left out, so the buffer never
+    claims a surface nearer than the one shown.
+
+    Returns
+    -------
+    numpy.ndarray or None
+        ``(rows, columns)`` float64, or ``None`` when the mesh would need more than
+        ``max_samples`` pixel candidates (a triangle filling the view many times over).
+    """
+    p = np.asarray(points, dtype=_F)
+    tri = np.asarray(triangles, dtype=np.intp)
+    h = max(1, int(rows))
+    w = max(1, round(h * camera.aspect))
+    sx, sy, z = camera.project(p)
+    tz = z[tri]
+    ok = np.ones(tri.shape[0], bool) if camera.parallel else (tz > 1e-9).all(axis=1)
+    if camera.clipping is not None:
+        near, far = camera.clipping
+        ok &= ((tz >= near) & (tz <= far)).all(axis=1)
+    tri, tz = tri[ok], tz[ok]
+    col = (sx + 1.0) * 0.5 * w - 0.5
+    row = (1.0 - sy) * 0.5 * h - 0.5
+    try:
+        tid, rr, cc, bary = _raster(col[tri], row[tri], (h, w), max_samples, "pixel")
+    except ValueError:
+        return None
+    zt = tz[tid]
+    if camera.parallel:
+        depth = np.einsum("kj,kj->k", bary, zt)
+    else:
+        depth = 1.0 / np.einsum("kj,kj->k", bary, 1.0 / zt)
+    buf = np.full(h * w, np.inf)
+    np.minimum.at(buf, rr * w + cc, depth)
+    return buf.reshape(h, w)
+
+
+def _unoccluded(surface: Surface, camera: Camera, idx: NDArray[np.intp], rows: int
+                ) -> NDArray[np.bool_]:
+    """Which samples ``idx`` of ``surface`` no nearer part of its mesh hides (conservative).
+
+    A sample is hidden only when it lies behind the depth buffer at every pixel within
+    one of its own (the farthest of the 3 x 3 neighbourhood, plus a relative 1e-3), so
+    silhouettes and pixel-size slopes never hide a texel the view shows.
+    """
+    keep = np.ones(idx.size, bool)
+    if surface.occluders is None or idx.size == 0:
+        return keep
+    buf = depth_buffer(camera, *surface.occluders, rows=rows)
+    if buf is None:
+        return keep
+    h, w = buf.shape
+    pad = np.pad(buf, 1, constant_values=np.inf)
+    far = pad[:h, :w].copy()
+    for dr in range(3):
+        for dc in range(3):
+            np.maximum(far, pad[dr:dr + h, dc:dc + w], out=far)
+    sx, sy, z = camera.project(surface.position[idx].astype(_F))
+    c = np.clip(np.rint((sx + 1.0) * 0.5 * w - 0.5), 0, w - 1).astype(np.intp)
+    r = np.clip(np.rint((1.0 - sy) * 0.5 * h - 0.5), 0, h - 1).astype(np.intp)
+    limit = far[r, c]
+    return z <= limit + 1e-3 * np.abs(limit) + 1e-9
+
+
 def bake(points: ArrayLike, triangles: ArrayLike, uv: ArrayLike, size: tuple[int, int],
          material: tuple[int, int], *, normals: ArrayLike | None = None,
          repeat: tuple[float, float] = (1.0, 1.0), max_samples: int = 1 << 23) -> Surface:
@@ -409,38 +550,10 @@ def bake(points: ArrayLike, triangles: ArrayLike, uv: ArrayLike, size: tuple[int
     # texel-centre coordinates: column c at u = (c + .5) / W, row r at v = 1 - (r + .5) / H
     px = t[:, 0] * w - 0.5
     py = (1.0 - t[:, 1]) * h - 0.5
-    tx, ty = px[tri], py[tri]  # (T, 3)
-    c0 = np.clip(np.ceil(tx.min(1) - 1e-9), 0, w - 1).astype(np.intp)
-    c1 = np.clip(np.floor(tx.max(1) + 1e-9), 0, w - 1).astype(np.intp)
-    r0 = np.clip(np.ceil(ty.min(1) - 1e-9), 0, h - 1).astype(np.intp)
-    r1 = np.clip(np.floor(ty.max(1) + 1e-9), 0, h - 1).astype(np.intp)
-    bw = np.maximum(c1 - c0 + 1, 0)
-    bh = np.maximum(r1 - r0 + 1, 0)
-    counts = bw * bh
-    total = int(counts.sum())
-    if total > max_samples:
-        raise ValueError(f"the mesh's triangles cover {total:,} texel candidates, more than "
-                         f"{max_samples:,}; use a smaller atlas")
-    tid = np.repeat(np.arange(tri.shape[0]), counts)
-    k = np.arange(total) - np.repeat(np.cumsum(counts) - counts, counts)
-    cc = c0[tid] + k % np.maximum(bw[tid], 1)
-    rr = r0[tid] + k // np.maximum(bw[tid], 1)
-    ax, ay = tx[tid, 0], ty[tid, 0]
-    e1x, e1y = tx[tid, 1] - ax, ty[tid, 1] - ay
-    e2x, e2y = tx[tid, 2] - ax, ty[tid, 2] - ay
-    den = e1x * e2y - e2x * e1y
-    qx, qy = cc - ax, rr - ay
-    safe = np.where(np.abs(den) > 1e-12, den, np.inf)
-    l1 = (qx * e2y - e2x * qy) / safe
-    l2 = (e1x * qy - qx * e1y) / safe
-    l0 = 1.0 - l1 - l2
-    tol = -1e-9
-    inside = (np.abs(den) > 1e-12) & (l0 >= tol) & (l1 >= tol) & (l2 >= tol)
-    lin = (rr * w + cc)[inside]
-    first = np.unique(lin, return_index=True)[1]
-    sel = np.flatnonzero(inside)[first]
-    bary = np.stack([l0[sel], l1[sel], l2[sel]], 1)  # (K, 3)
-    vid = tri[tid[sel]]  # (K, 3)
+    tid, rr, cc, bary = _raster(px[tri], py[tri], (h, w), max_samples, "texel")
+    first = np.unique(rr * w + cc, return_index=True)[1]  # where triangles overlap: the first
+    tid, rr, cc, bary = tid[first], rr[first], cc[first], bary[first]
+    vid = tri[tid]  # (K, 3)
 
     def interp(a: NDArray[np.float64]) -> NDArray[np.float64]:
         return np.einsum("kj,kjd->kd", bary, a[vid])
@@ -461,9 +574,9 @@ def bake(points: ArrayLike, triangles: ArrayLike, uv: ArrayLike, size: tuple[int
     xs = np.floor(muv[:, 0] * mx).astype(np.intp) % mx
     ys = np.floor(muv[:, 1] * my).astype(np.intp) % my
     f32 = np.float32  # frames are computed in float32: ample for directions, half the traffic
-    return Surface((h, w), (mx, my), (rr * w + cc)[sel].astype(np.intp),
+    return Surface((h, w), (mx, my), (rr * w + cc).astype(np.intp),
                    np.stack([xs, ys], 1), pos.astype(f32), n.astype(f32), tu.astype(f32),
-                   b.astype(f32))
+                   b.astype(f32), occluders=(p.astype(f32), tri))
 
 
 @dataclass(eq=False)
@@ -486,7 +599,8 @@ class Plan:
     shape
         Atlas ``(H, W)``.
     stats
-        ``texels_visible``, ``texels_lit``, ``queries``, ``pairs`` (distinct ``(v, l)``),
+        ``texels_visible``, ``texels_occluded`` (facing the camera but hidden by
+        the depth test), ``texels_lit``, ``queries``, ``pairs`` (distinct ``(v, l)``),
         ``texels_distinct`` (distinct BTF texels), ``plan_ms``.
     """
 
@@ -523,7 +637,8 @@ def _map(dirs: Directions, local: NDArray[np.floating], mode: Mode, k: int, shar
 
 def plan(surface: Surface, camera: Camera, light: Light, views: Directions,
          lights: Directions, *, mode: Mode = "nearest", k: int = 3, sharpness: float = 80.0,
-         beyond: Beyond = "fade", encoding: str = "srgb8", horizon: float = 0.05) -> Plan:
+         beyond: Beyond = "fade", encoding: str = "srgb8", horizon: float = 0.05,
+         depth: int | None = 128) -> Plan:
     """Which ``(x, y, v, l)`` to decode for the visible texels of one frame, and how to blend.
 
     Parameters
@@ -546,6 +661,10 @@ def plan(surface: Surface, camera: Camera, light: Light, views: Directions,
     horizon
         Texels with ``n . w_view > -horizon`` count as facing the camera (a small
         allowance keeps silhouettes closed); their view is clamped.
+    depth
+        Rows of the depth buffer that hides texels other parts of the mesh cover
+        (:func:`depth_buffer`; conservative, see the module notes); ``None`` or 0: no
+        depth test (also when ``surface.occluders`` is ``None``).
 
     Returns
     -------
@@ -562,6 +681,9 @@ def plan(surface: Surface, camera: Camera, light: Light, views: Directions,
     wv = camera.to_surface(pos)
     cos_v = np.einsum("ij,ij->i", wv, surface.normal)
     vis = np.flatnonzero((cos_v > -horizon) & camera.in_view(pos))
+    facing = vis.size
+    if depth:
+        vis = vis[_unoccluded(surface, camera, vis, int(depth))]
     frame = (surface.tangent[vis], surface.bitangent[vis], surface.normal[vis])
 
     def local(w: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -607,7 +729,8 @@ def plan(surface: Surface, camera: Camera, light: Light, views: Directions,
     p = Plan(queries=queries, target=surface.atlas[vis[rows]], source=inv.astype(np.intp),
              weight=wgt.astype(np.float32), visible=surface.atlas[vis],
              covered=surface.atlas, shape=surface.shape)
-    p.stats = {"texels_visible": int(vis.size), "texels_lit": int(li.size),
+    p.stats = {"texels_visible": int(vis.size), "texels_occluded": int(facing - vis.size),
+               "texels_lit": int(li.size),
                "queries": int(uniq.size), "pairs": int(pairs),
                "texels_distinct": int(np.unique(x_ * my + y_).size),
                "plan_ms": 1e3 * (time.perf_counter() - t0)}

@@ -113,3 +113,21 @@ def test_load_mesh_checks_texture_coordinates(tmp_path):
     ok.save(tmp_path / "ok.vtp")
     m = load_mesh(str(tmp_path / "ok.vtp"))
     assert m.triangles.shape[1] == 3 and np.abs(m.points).max() <= 0.5 + 1e-6
+
+
+def test_scene_renderer_reports_texels_hidden_by_nearer_parts():
+    """The cloth seen from low down: folds hide folds, and the summary says how many."""
+    from ttbtf_app.session import SceneOptions, SceneRenderer
+    from ttcore import render
+    from ttcore.btf import bonn81
+
+    d81 = bonn81()
+    data = np.random.default_rng(0).integers(1, 256, (8, 8, 3, 81, 81)).astype(np.uint8)
+    cam = render.Camera(position=(1.6, 0.3, -0.15), up=(0, 0, 1), view_angle=35, aspect=4 / 3)
+    out = SceneRenderer().frame(render.builtin_mesh("cloth"), "cloth", {"original": data},
+                                None, cam, render.Light.from_angles(20.0, 50.0), d81, d81,
+                                "srgb8", 255.0, SceneOptions(texture=128))
+    st = out["stats"]["plan"]
+    assert st["texels_occluded"] > 0
+    assert f"{st['texels_occluded']:,} hidden by nearer parts" in out["summary"]
+    assert out["stats"]["original"]["texels"] <= st["texels_visible"]

@@ -272,3 +272,112 @@ def test_interpolated_mapping_matches_directions_nearest_k():
     ref_idx, ref_w = D81.nearest_k(local, 3, sharpness=80.0)
     np.testing.assert_array_equal(np.sort(idx, axis=1), np.sort(ref_idx, axis=1))
     np.testing.assert_allclose(np.sort(w, axis=1), np.sort(ref_w, axis=1), rtol=1e-4, atol=1e-6)
+
+
+# ---- the depth test ---------------------------------------------------------------------
+
+def _hit_before(origin: np.ndarray, targets: np.ndarray, pts: np.ndarray, tri: np.ndarray,
+                margin: float = 1e-4) -> np.ndarray:
+    """Brute-force ray casting: does a triangle cross the segment origin -> target before it?"""
+    a, b, c = pts[tri[:, 0]], pts[tri[:, 1]], pts[tri[:, 2]]
+    e1, e2 = b - a, c - a
+    out = np.zeros(len(targets), bool)
+    for k, t_ in enumerate(targets):
+        d = t_ - origin
+        h = np.cross(d, e2)
+        det = np.einsum("ij,ij->i", e1, h)
+        ok = np.abs(det) > 1e-12
+        inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
+        s = origin - a
+        u = inv * np.einsum("ij,ij->i", s, h)
+        q = np.cross(s, e1)
+        v = inv * (q @ d)
+        t = inv * np.einsum("ij,ij->i", e2, q)
+        out[k] = bool((ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (t > 1e-6)
+                       & (t < 1 - margin)).any())
+    return out
+
+
+def _two_squares() -> R.Surface:
+    """A unit square at z = 0 and a 0.4 square at z = 0.5 above its centre, side by side in uv."""
+    sq = np.array([[0, 0], [1, 0], [1, 1], [0, 1]], float)
+    back = np.column_stack([sq - 0.5, np.zeros(4)])
+    front = np.column_stack([0.4 * (sq - 0.5), np.full(4, 0.5)])
+    uv = np.vstack([sq * [0.5, 1], sq * [0.5, 1] + [0.5, 0]])
+    tri = np.array([[0, 1, 2], [0, 2, 3], [4, 5, 6], [4, 6, 7]])
+    return R.bake(np.vstack([back, front]), tri, uv, (64, 128), (8, 8))
+
+
+def test_depth_buffer_holds_the_nearest_surface():
+    s = _two_squares()
+    cam = R.Camera(position=(0, 0, 5), up=(0, 1, 0), parallel=True, parallel_scale=0.75)
+    buf = R.depth_buffer(cam, *s.occluders, rows=60)
+    assert buf.shape == (60, 60)
+    assert buf[30, 30] == pytest.approx(4.5)          # the front square
+    assert buf[30, 12] == pytest.approx(5.0)          # the back one beside it
+    assert np.isinf(buf[0, 0])                        # nothing
+    persp = R.Camera(position=(0.1, -0.2, 3), up=(0, 1, 0), view_angle=40)
+    pb = R.depth_buffer(persp, *s.occluders, rows=80)
+    centre = pb[np.isfinite(pb)]
+    assert centre.min() == pytest.approx(2.5, abs=0.05) and centre.max() <= 3.2
+
+
+def test_depth_test_hides_the_texels_under_a_nearer_part():
+    s = _two_squares()
+    cam = R.Camera(position=(0, 0, 5), up=(0, 1, 0), parallel=True, parallel_scale=0.75)
+    light = R.Light(direction=(0.0, 0.0, 1.0))
+    with_depth = R.plan(s, cam, light, D81, D81)
+    without = R.plan(s, cam, light, D81, D81, depth=None)
+    assert without.stats["texels_occluded"] == 0 and without.visible.size == len(s)
+    shown = set(with_depth.visible.tolist())
+    pos = s.position
+    back = pos[:, 2] < 0.25
+    under = back & (np.abs(pos[:, 0]) < 0.18) & (np.abs(pos[:, 1]) < 0.18)
+    clear = ~back | (np.abs(pos[:, 0]) > 0.23) | (np.abs(pos[:, 1]) > 0.23)
+    in_shown = np.array([a in shown for a in s.atlas.tolist()])
+    assert not in_shown[under].any()                  # covered by the front square: hidden
+    assert in_shown[clear].all()                      # the front square and the uncovered rim
+    assert with_depth.stats["texels_occluded"] >= under.sum()
+    assert with_depth.target.size == without.target.size - with_depth.stats["texels_occluded"]
+
+
+@pytest.mark.parametrize("azimuth", [0.0, 70.0, 200.0])
+def test_depth_test_on_a_convex_mesh_hides_nothing(azimuth):
+    s = R.bake_mesh(R.builtin_mesh("sphere"), (96, 96), (8, 8))
+    a = np.radians(azimuth)
+    cam = R.Camera(position=(2 * np.cos(a), 2 * np.sin(a), 0.6), up=(0, 0, 1), aspect=4 / 3)
+    light = R.Light.from_angles(30.0, 40.0)
+    p, q = R.plan(s, cam, light, D81, D81), R.plan(s, cam, light, D81, D81, depth=None)
+    assert p.stats["texels_occluded"] == 0
+    np.testing.assert_array_equal(p.queries, q.queries)
+
+
+def test_depth_test_only_hides_texels_a_ray_shows_to_be_hidden():
+    """On the draped cloth seen from low down, folds hide folds: every hidden texel has a
+    triangle between it and the camera (brute-force ray casting), and some are hidden."""
+    mesh = R.builtin_mesh("cloth")
+    s = R.bake_mesh(mesh, (128, 128), (8, 8))
+    cam = R.Camera(position=(1.6, 0.3, -0.15), up=(0, 0, 1), view_angle=35, aspect=4 / 3)
+    light = R.Light.from_angles(20.0, 50.0)
+    p = R.plan(s, cam, light, D81, D81)
+    q = R.plan(s, cam, light, D81, D81, depth=None)
+    hidden = np.setdiff1d(q.visible, p.visible)
+    assert p.stats["texels_occluded"] == hidden.size > 20
+    assert p.queries.shape[0] < q.queries.shape[0]
+    where = {a: k for k, a in enumerate(s.atlas.tolist())}
+    rng = np.random.default_rng(0)
+    pick = rng.choice(hidden, size=min(150, hidden.size), replace=False)
+    targets = s.position[[where[a] for a in pick.tolist()]].astype(float)
+    blocked = _hit_before(np.asarray(cam.position, float), targets, mesh.points,
+                          mesh.triangles)
+    assert blocked.all(), f"{(~blocked).sum()} of {blocked.size} hidden texels are in view"
+
+
+def test_depth_test_leaves_out_what_it_cannot_rasterise():
+    """Triangles behind a perspective camera are no occluders; a buffer too large is skipped."""
+    s = _two_squares()
+    inside = R.Camera(position=(0, 0, 0.3), focal_point=(0, 0, -1), up=(0, 1, 0))
+    p = R.plan(s, inside, R.Light(), D81, D81)
+    assert p.stats["texels_occluded"] == 0        # the front square is behind this camera
+    cam = R.Camera(position=(0, 0, 5), up=(0, 1, 0), parallel=True, parallel_scale=0.75)
+    assert R.depth_buffer(cam, *s.occluders, rows=64, max_samples=100) is None
