@@ -198,7 +198,8 @@ def render(obj: dict[str, Any], charts: list[str], sweeps: dict[str, Any] | None
          f"`{sw.get('where', 'its directory')}/`); the rings mark that run's own Table-1 "
          "rows.\n"),
         "One TT-SVD at a tight tolerance per material, rounded to each tolerance of the "
-        "sweep (so a point's T_D is that TT-SVD plus its rounding: it grows slightly as the "
+        "sweep by a chain of roundings, tightest first, each from the previous one (so a "
+        "point's T_D is that TT-SVD plus the roundings up to it: it grows slightly as the "
         "tolerance loosens, unlike a fresh TT-SVD per point, which would get faster); Tucker "
         f"ranks of the paper's shape for {_ratios(sw)}, each a full HOSVD + 3 HOOI. Rings "
         "mark the three Table-1 rows. Raw numbers: "

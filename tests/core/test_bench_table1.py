@@ -76,6 +76,8 @@ def test_sweep_points_trade_size_for_error(btf):
     by_eps = sorted(tt, key=lambda p: p["eps"])
     sizes = [p["nbytes"] for p in by_eps]
     assert sizes == sorted(sizes, reverse=True)          # looser tolerance, no larger TT
+    t_d = [p["t_decompose_s"] for p in by_eps]           # a chain: each point costs its
+    assert t_d == sorted(t_d)                            # predecessors' time and more
     svd_eps = 2 * eps[0] / 3
     for p in by_eps:                                     # rounding error adds to the TT-SVD's
         assert p["relative_error"] <= math.hypot(svd_eps, p["eps"]) + 2e-3

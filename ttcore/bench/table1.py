@@ -210,8 +210,10 @@ def sweep(btf: BTF, tt_eps: Sequence[float] = DEFAULT_TT_EPS,
     """Speed/accuracy curves: a TT tolerance sweep and a Tucker rank sweep.
 
     TT: one TT-SVD at ``svd_eps`` (default: two thirds of the smallest
-    ``tt_eps``), rounded to each tolerance in ``tt_eps``; T_D of a rounded TT
-    is the TT-SVD time plus its rounding time. Tucker: ranks of the paper's
+    ``tt_eps``), rounded to each tolerance in ``tt_eps`` (about ``eps ||TT||``
+    from the TT-SVD's train) by a chain of roundings, tightest first, each from
+    the previous one; T_D of a point is the TT-SVD time plus the rounding
+    times along the chain up to it. Tucker: ranks of the paper's
     shape for each compression ratio in ``tucker_ratios`` (duplicates
     dropped), each a full HOSVD + HOOI. Every point is stored at float16 and
     measured exactly against ``btf``.
@@ -233,13 +235,19 @@ def sweep(btf: BTF, tt_eps: Sequence[float] = DEFAULT_TT_EPS,
         t0 = time.perf_counter()
         tt0 = tt_svd(btf.data, e0, progress=scaled(progress, 0.0, 0.2))
         t_svd = time.perf_counter() - t0
+        # a chain of roundings, tightest first: each starts from the previous (far smaller
+        # than the TT-SVD's train) and asks for the rest of the tolerance; ``drift`` is the
+        # estimated distance to tt0, ``t_round`` the rounding time along the chain
+        src, drift, t_round = tt0, 0.0, 0.0
         for eps in eps_list:
             t = time.perf_counter()
-            r = tt0.round(eps=eps)
-            t_round = time.perf_counter() - t
+            r = src.round(eps=math.sqrt(max(0.0, eps * eps - drift * drift)))
+            t_round += time.perf_counter() - t
+            drift = math.hypot(drift, r.rounding_error)
+            src = r
             res = codec.wrap(btf, r, settings={"method": "tt", "eps": eps, "eps_svd": e0,
                                                "storage": "float16", "order": "x,y,c,v,l",
-                                               "sweep": "rounding"},
+                                               "sweep": "chained rounding"},
                              t_decompose=t_svd + t_round)
             out.append(row(f"TT eps={eps:g}", res, btf.name))
             done += 1
