@@ -195,14 +195,14 @@ def render(obj: dict[str, Any], charts: list[str], sweeps: dict[str, Any] | None
          "Tucker point is a full HOSVD + 3 HOOI, which at full size on this shared machine "
          "would have taken hours more per material. Produced by "
          f"`{sw['command']}` (its table, notes and raw sweep numbers: "
-         f"`{sw.get('where', 'its directory')}/`); the rings mark that run's own Table-1 "
-         "rows.\n"),
+         f"`{sw.get('where', 'its directory')}/`); the outlined markers are that run's own "
+         "Table-1 rows.\n"),
         "One TT-SVD at a tight tolerance per material, rounded to each tolerance of the "
         "sweep by a chain of roundings, tightest first, each from the previous one (so a "
         "point's T_D is that TT-SVD plus the roundings up to it: it grows slightly as the "
         "tolerance loosens, unlike a fresh TT-SVD per point, which would get faster); Tucker "
-        f"ranks of the paper's shape for {_ratios(sw)}, each a full HOSVD + 3 HOOI. Rings "
-        "mark the three Table-1 rows. Raw numbers: "
+        f"ranks of the paper's shape for {_ratios(sw)}, each a full HOSVD + 3 HOOI. Large "
+        "outlined markers (not joined to the lines) mark the three Table-1 rows. Raw numbers: "
         f"`{sw.get('where', 'results')}/sweep_<material>.csv`; the whole run: "
         "`results/table1.json`, `results/table1.csv`.",
         "",

@@ -57,7 +57,7 @@ def _finite(v: Any) -> bool:
 
 def speed_accuracy(ax: Any, results: Sequence[Record],
                    x: Literal["nbytes", "t_random_ms", "t_decompose_s"] = "nbytes",
-                   highlight: Sequence[int] = ()) -> None:
+                   highlight: Sequence[int] = (), marks: Sequence[Record] = ()) -> None:
     """PSNR against size, T_R or T_D, one series per method (joined in order of size).
 
     Parameters
@@ -70,14 +70,26 @@ def speed_accuracy(ax: Any, results: Sequence[Record],
         The record key on the x axis (see :data:`SPEED_AXES`).
     highlight
         Record ``id`` values drawn larger (the selected rows).
+    marks
+        Records drawn apart from the series, ringed and not joined (the Table-1 rows
+        beside a sweep: measured separately, so a line through them would mislead).
     """
     if x not in SPEED_AXES:
         raise ValueError(f"x must be one of {', '.join(SPEED_AXES)}, got {x!r}")
     label, log = SPEED_AXES[x]
     ax.clear()
-    methods = sorted({str(r.get("method")) for r in results})
+    methods = sorted({str(r.get("method")) for r in [*results, *marks]})
     drawn = False
     for m in methods:
+        st = _style(m)
+        own = [r for r in marks if str(r.get("method")) == m and _finite(r.get(x))
+               and _finite(r.get("psnr")) and float(r[x]) > 0]
+        if own:
+            ax.plot([float(r[x]) for r in own], [float(r["psnr"]) for r in own],
+                    linestyle="none", marker=st["marker"], markersize=10,
+                    markerfacecolor=st["color"], markeredgecolor="black",
+                    markeredgewidth=1.6, zorder=3)
+            drawn = True
         rows = [r for r in results if str(r.get("method")) == m
                 and _finite(r.get(x)) and _finite(r.get("psnr")) and float(r[x]) > 0]
         if not rows:
@@ -100,7 +112,8 @@ def speed_accuracy(ax: Any, results: Sequence[Record],
     if log:
         ax.set_xscale("log")
         # ticks at 1, 2, 5 per decade with short labels; minor labels collide on short ranges
-        xs_all = [float(r[x]) for r in results if _finite(r.get(x)) and float(r[x]) > 0]
+        xs_all = [float(r[x]) for r in [*results, *marks]
+                  if _finite(r.get(x)) and float(r[x]) > 0]
         wide = bool(xs_all) and max(xs_all) / min(xs_all) > 100   # 1-2-5 ticks would collide
         ax.xaxis.set_major_locator(LogLocator(base=10, subs=(1.0,) if wide else (1.0, 2.0, 5.0)))
         ax.xaxis.set_major_formatter(FuncFormatter(_bytes_label if x == "nbytes"
@@ -168,20 +181,19 @@ def sweep_figure(sweep: Sequence[Record], table: Sequence[Record] = (), title: s
     sweep
         Sweep points (``ttcore.bench.table1.sweep`` rows: TT and Tucker).
     table
-        The Table-1 rows (N-SVD, TT(1), TT(2)): drawn with their method and ringed.
+        The Table-1 rows (N-SVD, TT(1), TT(2)): drawn with their method's marker,
+        ringed, and not joined to the sweep's lines.
     title
         Figure title.
     """
     from matplotlib.figure import Figure
 
-    records = [dict(r, id=("sweep", i)) for i, r in enumerate(sweep)]
-    marked = [dict(r, id=("table", i)) for i, r in enumerate(table)]
     fig = Figure(figsize=(13, 4), layout="constrained")
     for ax, x in zip(fig.subplots(1, 3), ("nbytes", "t_random_ms", "t_decompose_s"),
                      strict=True):
-        speed_accuracy(ax, records + marked, x=x, highlight=[r["id"] for r in marked])
+        speed_accuracy(ax, sweep, x=x, marks=table)
     if title:
-        fig.suptitle(f"{title} (rings: the Table-1 rows N-SVD, TT(1), TT(2))", fontsize=10)
+        fig.suptitle(f"{title} (outlined: the Table-1 rows N-SVD, TT(1), TT(2))", fontsize=10)
     return fig
 
 

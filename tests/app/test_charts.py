@@ -98,6 +98,21 @@ def test_sweep_figure_has_one_panel_per_axis_with_both_methods():
         assert sum(len(ln.get_xdata()) for ln in rings) == 3
 
 
+def test_table_rows_are_marked_apart_from_the_sweep_lines():
+    """A Table-1 row measured in another run (here: a slower T_D) is ringed on its own and
+    never joined into the sweep's line, which would draw a trend nobody measured."""
+    sweep, table = _points()
+    table[0] = dict(table[0], t_decompose_s=40.0)
+    fig = charts.sweep_figure(sweep, table)
+    ax = fig.get_axes()[2]
+    series = [ln for ln in ax.get_lines() if ln.get_linestyle() == "-"]
+    assert 40.0 not in {float(v) for ln in series for v in ln.get_xdata()}
+    rings = [ln for ln in ax.get_lines() if ln.get_linestyle() == "None"]
+    assert 40.0 in {float(v) for ln in rings for v in ln.get_xdata()}
+    assert ax.get_xlim()[1] >= 40.0                      # the axis reaches the mark
+    assert all(ln.get_markeredgecolor() == "black" for ln in rings)
+
+
 def test_write_sweep_charts_writes_png_and_svg(tmp_path):
     sweep, table = _points()
     paths = charts.write_sweep_charts(tmp_path / "s", sweep, table, title="toy")
