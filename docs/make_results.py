@@ -86,6 +86,42 @@ def claims(results: list[dict[str, Any]]) -> list[str]:
     ]
 
 
+def remeasured(obj: dict[str, Any], sw: dict[str, Any]) -> list[str]:
+    """The table's N-SVD beside the sweep's Tucker point at the same ranks (another run).
+
+    Empty unless the sweeps come from a separate run at the table's size: then the same
+    decomposition was timed twice, which shows how much of T_D and T_R is the machine
+    and the code version rather than the method.
+    """
+    if sw is obj or list(sw["shape"]) != list(obj["shape"]):
+        return []
+    lines = []
+    for res in obj["results"]:
+        nsvd = res["rows"][0]
+        same = [p for p in sw["sweeps"].get(res["material"], [])
+                if p["method"] == "tucker" and list(p["ranks"]) == list(nsvd["ranks"])]
+        if same:
+            p = same[0]
+            lines.append(f"| {res['material']} | {', '.join(map(str, nsvd['ranks']))} | "
+                         f"{nsvd['t_decompose_s']:.1f} | {p['t_decompose_s']:.1f} | "
+                         f"{nsvd['t_random_ms']:.4f} | {p['t_random_ms']:.4f} | "
+                         f"{nsvd['psnr']:.2f} | {p['psnr']:.2f} |")
+    if not lines:
+        return []
+    return [
+        "### The N-SVD measured twice",
+        "",
+        "The sweep run's Tucker point at the table's N-SVD ranks is the same decomposition, "
+        "made again by the current code on a quieter machine:",
+        "",
+        "| Material | Ranks | T_D table (s) | T_D sweep (s) | T_R table (ms) | T_R sweep (ms) | "
+        "PSNR table | PSNR sweep |",
+        "|" + "---|" * 8,
+        *lines,
+        "",
+    ]
+
+
 def _shape(shape: list[int]) -> str:
     return " x ".join(map(str, shape))
 
@@ -181,6 +217,7 @@ def render(obj: dict[str, Any], charts: list[str], sweeps: dict[str, Any] | None
         "",
         *claims(results),
         "",
+        *remeasured(obj, sw),
         "## Sweeps",
         "",
         ("" if sw is obj else
@@ -281,7 +318,7 @@ def main() -> None:
         write_merged(merged, args.results)
     obj = json.loads((args.results / "table1.json").read_text(encoding="utf-8"))
     sw = (obj if args.sweeps is None else
-          dict(json.loads((args.sweeps / "table1.json").read_text(encoding="utf-8")),
+          dict(_run(args.sweeps),
                where=Path(os.path.relpath(args.sweeps, args.out.parent)).as_posix()))
     charts = []
     for res in sw["results"]:
