@@ -48,8 +48,11 @@ def _range(vals: list[float], spec: str) -> str:
     return f"{format(min(vals), spec)} to {format(max(vals), spec)}"
 
 
-def claims(results: list[dict[str, Any]]) -> list[str]:
-    """The paper's three claims checked row by row, as Markdown bullet lines."""
+def claims(results: list[dict[str, Any]], retimed: bool = False) -> list[str]:
+    """The paper's three claims checked row by row, as Markdown bullet lines.
+
+    ``retimed``: the section "The N-SVD measured twice" follows (a T_R cross-check).
+    """
     n = len(results)
     v1 = [r["vs_tucker"][0] for r in results]
     v2 = [r["vs_tucker"][1] for r in results]
@@ -75,7 +78,10 @@ def claims(results: list[dict[str, Any]]) -> list[str]:
         f"{_range([v['t_random_speedup'] for v in v1], '.1f')}x (paper "
         f"{_range(p1, '.0f')}x); TT(2) in {faster2} of {n}, "
         f"{_range([v['t_random_speedup'] for v in v2], '.1f')}x (paper "
-        f"{_range(p2, '.0f')}x).",
+        f"{_range(p2, '.0f')}x)."
+        + (" Each row was timed on its own, minutes apart, so a ratio moves with the load "
+           "between them; the same-run ratios under \"The N-SVD measured twice\" below are "
+           "the ones to quote." if retimed else ""),
         f"- **...consistent with the operation counts?** TT(1) needs "
         f"{_range([v['ops_ratio'] for v in v1], '.0f')}x fewer operations, TT(2) "
         f"{_range([v['ops_ratio'] for v in v2], '.1f')}x fewer; the measured speed-up "
@@ -95,17 +101,34 @@ def remeasured(obj: dict[str, Any], sw: dict[str, Any]) -> list[str]:
     """
     if sw is obj or list(sw["shape"]) != list(obj["shape"]):
         return []
-    lines = []
+    lines, speed = [], []
     for res in obj["results"]:
         nsvd = res["rows"][0]
-        same = [p for p in sw["sweeps"].get(res["material"], [])
+        pts = sw["sweeps"].get(res["material"], [])
+        same = [p for p in pts
                 if p["method"] == "tucker" and list(p["ranks"]) == list(nsvd["ranks"])]
-        if same:
-            p = same[0]
-            lines.append(f"| {res['material']} | {', '.join(map(str, nsvd['ranks']))} | "
-                         f"{nsvd['t_decompose_s']:.1f} | {p['t_decompose_s']:.1f} | "
-                         f"{nsvd['t_random_ms']:.4f} | {p['t_random_ms']:.4f} | "
-                         f"{nsvd['psnr']:.2f} | {p['psnr']:.2f} |")
+        if not same:
+            continue
+        p = same[0]
+        lines.append(f"| {res['material']} | {', '.join(map(str, nsvd['ranks']))} | "
+                     f"{nsvd['t_decompose_s']:.1f} | {p['t_decompose_s']:.1f} | "
+                     f"{nsvd['t_random_ms']:.4f} | {p['t_random_ms']:.4f} | "
+                     f"{nsvd['psnr']:.2f} | {p['psnr']:.2f} |")
+        tt = [q for q in pts if q["method"] == "tt"]
+        # the sweep's own stand-ins for TT(1) and TT(2), timed in the same run as that N-SVD
+        one = min((q for q in tt if q["psnr"] >= p["psnr"]), key=lambda q: q["nbytes"],
+                  default=None)
+        two = max((q for q in tt if q["nbytes"] <= p["nbytes"]), key=lambda q: q["psnr"],
+                  default=None)
+        cells = []
+        for q in (one, two):
+            cells.append("- | - | - | -" if q is None else
+                         f"{q['algorithm'].split('=')[-1]}: {q['space_mb']:.1f} MB, "
+                         f"{q['psnr']:.2f} dB | {q['t_random_ms']:.4f} | "
+                         f"{p['t_random_ms'] / q['t_random_ms']:.1f}x | "
+                         f"{p['ops_per_texel'] / q['ops_per_texel']:.0f}x")
+        speed.append(f"| {res['material']} | {p['t_random_ms']:.4f} | " + " | ".join(cells)
+                     + " |")
     if not lines:
         return []
     return [
@@ -118,6 +141,17 @@ def remeasured(obj: dict[str, Any], sw: dict[str, Any]) -> list[str]:
         "PSNR table | PSNR sweep |",
         "|" + "---|" * 8,
         *lines,
+        "",
+        "T_R speed-ups within the sweep run alone (every T_R of a line timed in one process, "
+        "minutes apart, at load 2-5): the N-SVD point above against the smallest TT point of "
+        "the sweep with at least its PSNR (a stand-in for TT(1), larger than TT(1) because "
+        "the sweep's tolerances are coarse) and the best-PSNR TT point no larger than it (for "
+        "TT(2)):",
+        "",
+        "| Material | N-SVD T_R (ms) | TT >= its PSNR (eps: size, PSNR) | T_R (ms) | speed-up | "
+        "ops ratio | TT <= its size (eps: size, PSNR) | T_R (ms) | speed-up | ops ratio |",
+        "|" + "---|" * 10,
+        *speed,
         "",
     ]
 
@@ -215,7 +249,7 @@ def render(obj: dict[str, Any], charts: list[str], sweeps: dict[str, Any] | None
         "",
         "## Against the paper's claims",
         "",
-        *claims(results),
+        *claims(results, retimed=bool(remeasured(obj, sw))),
         "",
         *remeasured(obj, sw),
         "## Sweeps",
