@@ -101,7 +101,7 @@ def remeasured(obj: dict[str, Any], sw: dict[str, Any]) -> list[str]:
     """
     if sw is obj or list(sw["shape"]) != list(obj["shape"]):
         return []
-    lines, speed = [], []
+    lines, speed, bounds = [], [], []
     for res in obj["results"]:
         nsvd = res["rows"][0]
         pts = sw["sweeps"].get(res["material"], [])
@@ -129,6 +129,10 @@ def remeasured(obj: dict[str, Any], sw: dict[str, Any]) -> list[str]:
                          f"{p['ops_per_texel'] / q['ops_per_texel']:.0f}x")
         speed.append(f"| {res['material']} | {p['t_random_ms']:.4f} | " + " | ".join(cells)
                      + " |")
+        t1_, t2_ = res["rows"][1], res["rows"][2]
+        bounds.append(f"| {res['material']} | {t1_['t_random_ms']:.5f} | "
+                      f"{p['t_random_ms'] / t1_['t_random_ms']:.1f}x | "
+                      f"{t2_['t_random_ms']:.5f} | {p['t_random_ms'] / t2_['t_random_ms']:.1f}x |")
     if not lines:
         return []
     return [
@@ -152,6 +156,17 @@ def remeasured(obj: dict[str, Any], sw: dict[str, Any]) -> list[str]:
         "ops ratio | TT <= its size (eps: size, PSNR) | T_R (ms) | speed-up | ops ratio |",
         "|" + "---|" * 10,
         *speed,
+        "",
+        "And for the table's own TT(1) and TT(2): their T_R (timed under the table run's "
+        "load, so no faster than on a quiet machine) against the sweep run's N-SVD T_R above "
+        "(timed at load 2-5 with one BLAS thread, the same 0.33-0.42 ms for all six). A TT "
+        "measured too slow only lowers the ratio, so these are close to lower bounds on the "
+        "speed-ups of the table's own rows:",
+        "",
+        "| Material | TT(1) T_R table (ms) | N-SVD sweep / TT(1) | TT(2) T_R table (ms) | "
+        "N-SVD sweep / TT(2) |",
+        "|" + "---|" * 5,
+        *bounds,
         "",
     ]
 
