@@ -379,7 +379,11 @@ def main() -> None:
     text = render(obj, charts, None if sw is obj else sw)
     peers = args.results / "peers.md"
     if peers.is_file():
-        text += ("\n## Peers\n\n`PYTHONPATH=. python benchmarks/bench_table1_peers.py` on the "
+        sizes = sorted({o["shape"][0] for o in json.loads(
+            (args.results / "peers.json").read_text(encoding="utf-8"))})
+        cmd = "PYTHONPATH=. python benchmarks/bench_table1_peers.py" + (
+            f" --size {sizes[0]}" if len(sizes) == 1 else "")
+        text += (f"\n## Peers\n\n`{cmd}` on the "
                  "same materials at the size given in the table (tensorly holds float64 "
                  "copies, so a full-size BTF is out of its reach), with the N-SVD's spatial "
                  "ranks scaled to that size: tensorly's `tensor_train` at ttcore's TT "
