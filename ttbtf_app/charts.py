@@ -200,11 +200,15 @@ def sweep_figure(sweep: Sequence[Record], table: Sequence[Record] = (), title: s
 def write_sweep_charts(stem: str | Path, sweep: Sequence[Record],
                        table: Sequence[Record] = (), title: str = "") -> list[Path]:
     """Write :func:`sweep_figure` as ``stem.png`` and ``stem.svg``; returns the two paths."""
+    import matplotlib
+
     stem = Path(stem)
     fig = sweep_figure(sweep, table, title)
     paths = [stem.with_suffix(".png"), stem.with_suffix(".svg")]
     fig.savefig(paths[0], dpi=110)
-    fig.savefig(paths[1])
+    # the same numbers give the same SVG (fixed ids, no date): rerunning leaves no diff
+    with matplotlib.rc_context({"svg.hashsalt": "ttbtf"}):
+        fig.savefig(paths[1], metadata={"Date": None})
     return paths
 
 

@@ -119,6 +119,9 @@ def test_write_sweep_charts_writes_png_and_svg(tmp_path):
     assert [p.suffix for p in paths] == [".png", ".svg"]
     assert paths[0].read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert b"<svg" in paths[1].read_bytes()[:2000]
+    first = paths[1].read_bytes()
+    charts.write_sweep_charts(tmp_path / "s", sweep, table, title="toy")
+    assert paths[1].read_bytes() == first            # reproducible: no ids or dates change
 
 
 def test_size_axis_labels_bytes_in_readable_units():
