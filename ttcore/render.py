@@ -157,17 +157,10 @@ class Camera:
 
     def in_view(self, points: NDArray[np.float64], margin: float = 0.02) -> NDArray[np.bool_]:
         """Whether ``points`` (M, 3) lie inside the view frustum (enlarged by ``margin``)."""
-        f, r, u = (e.astype(points.dtype) for e in self.basis())
-        d = points - np.asarray(self.position, points.dtype)
-        z, x, y = d @ f, d @ r, d @ u
-        if self.parallel:
-            half_h = np.full(z.shape, self.parallel_scale)
-            ok = np.ones(z.shape, bool)
-        else:
-            half_h = z * math.tan(math.radians(self.view_angle) / 2)
-            ok = z > 0
-        half_h = half_h * (1 + margin)
-        ok &= (np.abs(y) <= half_h) & (np.abs(x) <= half_h * self.aspect)
+        sx, sy, z = self.project(points)
+        ok = (np.abs(sx) <= 1 + margin) & (np.abs(sy) <= 1 + margin)
+        if not self.parallel:
+            ok &= z > 0
         if self.clipping is not None:
             near, far = self.clipping
             ok &= (z >= near) & (z <= far)
@@ -411,6 +404,14 @@ def _raster(tx: NDArray[np.float64], ty: NDArray[np.float64], size: tuple[int, i
             np.stack([l0[inside], l1[inside], l2[inside]], 1))
 
 
+def _pixels(sx: NDArray[np.float64], sy: NDArray[np.float64], size: tuple[int, int]
+            ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Screen coordinates (:meth:`Camera.project`) as ``(column, row)`` of a ``size`` grid
+    (pixel centres at integers, row 0 at the top)."""
+    h, w = size
+    return (sx + 1.0) * 0.5 * w - 0.5, (1.0 - sy) * 0.5 * h - 0.5
+
+
 def depth_buffer(camera: Camera, points: ArrayLike, triangles: ArrayLike, rows: int = 256,
                  max_samples: int = 1 << 23) -> NDArray[np.float64] | None:
     """The nearest depth of a triangle mesh per pixel of a ``rows``-high view of ``camera``.
@@ -439,8 +440,7 @@ def depth_buffer(camera: Camera, points: ArrayLike, triangles: ArrayLike, rows: 
         near, far = camera.clipping
         ok &= ((tz >= near) & (tz <= far)).all(axis=1)
     tri, tz = tri[ok], tz[ok]
-    col = (sx + 1.0) * 0.5 * w - 0.5
-    row = (1.0 - sy) * 0.5 * h - 0.5
+    col, row = _pixels(sx, sy, (h, w))
     try:
         tid, rr, cc, bary = _raster(col[tri], row[tri], (h, w), max_samples, "pixel")
     except ValueError:
@@ -476,8 +476,9 @@ def _unoccluded(surface: Surface, camera: Camera, idx: NDArray[np.intp], rows: i
         for dc in range(3):
             np.maximum(far, pad[dr:dr + h, dc:dc + w], out=far)
     sx, sy, z = camera.project(surface.position[idx].astype(_F))
-    c = np.clip(np.rint((sx + 1.0) * 0.5 * w - 0.5), 0, w - 1).astype(np.intp)
-    r = np.clip(np.rint((1.0 - sy) * 0.5 * h - 0.5), 0, h - 1).astype(np.intp)
+    col, row = _pixels(sx, sy, (h, w))
+    c = np.clip(np.rint(col), 0, w - 1).astype(np.intp)
+    r = np.clip(np.rint(row), 0, h - 1).astype(np.intp)
     limit = far[r, c]
     return z <= limit + 1e-3 * np.abs(limit) + 1e-9
 

@@ -16,6 +16,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from .base import pack_rows
+
 __all__ = ["best_order", "grouped_cost", "grouped_layout", "tucker_grouped_fibers"]
 
 #: Multiply-adds one extra numpy call is worth (Python and BLAS call overhead).
@@ -28,9 +30,10 @@ def _distinct(idx: np.ndarray, axes: Sequence[int], shape: Sequence[int]) -> int
     """Distinct index combinations of ``axes`` among the rows of ``idx``."""
     if not axes:
         return 1
-    key = np.zeros(idx.shape[0], dtype=np.int64)
-    for a in axes:
-        key = key * int(shape[a]) + idx[:, a]
+    cols = idx[:, list(axes)]
+    key = pack_rows(cols, [shape[a] for a in axes])
+    if key is None:
+        return int(np.unique(cols, axis=0).shape[0])
     return int(np.unique(key).size)
 
 

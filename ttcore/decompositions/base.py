@@ -264,6 +264,19 @@ class Decomposition(abc.ABC):
         return self.size * raw_itemsize / max(1, self.nbytes(dtype))
 
 
+def pack_rows(cols: np.ndarray, dims: Sequence[int]) -> np.ndarray | None:
+    """Each row of a small-valued ``(M, K)`` index array as one int64 (``cols[:, j] < dims[j]``),
+    in lexicographic order of the rows; ``None`` when ``prod(dims)`` would overflow."""
+    dims = [int(d) for d in dims]
+    if math.prod(dims) >= 2**62:
+        return None
+    packed = np.zeros(cols.shape[0], dtype=np.int64)
+    for j, d in enumerate(dims):
+        packed *= d
+        packed += cols[:, j]
+    return packed
+
+
 def distinct_rows(cols: np.ndarray, dims: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
     """The distinct rows of a small-valued ``(M, K)`` index array and each row's group.
 
@@ -278,13 +291,10 @@ def distinct_rows(cols: np.ndarray, dims: Sequence[int]) -> tuple[np.ndarray, np
         ``(G, K)`` distinct rows in lexicographic order and the ``(M,)`` group of each row.
     """
     dims = [int(d) for d in dims]
-    if math.prod(dims) >= 2**62:
+    packed = pack_rows(cols, dims)
+    if packed is None:
         keys, inverse = np.unique(cols, axis=0, return_inverse=True)
         return keys, inverse.reshape(-1)
-    packed = np.zeros(cols.shape[0], dtype=np.int64)
-    for j, d in enumerate(dims):
-        packed *= d
-        packed += cols[:, j]
     uniq, inverse = np.unique(packed, return_inverse=True)
     keys = np.empty((uniq.size, len(dims)), dtype=cols.dtype)
     for j in range(len(dims) - 1, -1, -1):
