@@ -197,6 +197,7 @@ def render(obj: dict[str, Any], charts: list[str], sweeps: dict[str, Any] | None
     full = x >= 256
     ch = [r["choice"] for r in results]
     rule_psnr = [r["material"] for r, c in zip(results, ch, strict=True) if c["rule"] == "psnr"]
+    retimed = remeasured(obj, sw)
     speed = [f"{r['material']} {r['vs_tucker'][0]['t_random_speedup']:.1f}x (TT(1)) / "
              f"{r['vs_tucker'][1]['t_random_speedup']:.1f}x (TT(2))" for r in results]
     lines = [
@@ -264,9 +265,9 @@ def render(obj: dict[str, Any], charts: list[str], sweeps: dict[str, Any] | None
         "",
         "## Against the paper's claims",
         "",
-        *claims(results, retimed=bool(remeasured(obj, sw))),
+        *claims(results, retimed=bool(retimed)),
         "",
-        *remeasured(obj, sw),
+        *retimed,
         "## Sweeps",
         "",
         ("" if sw is obj else

@@ -98,7 +98,6 @@ def speed_accuracy(ax: Any, results: Sequence[Record],
         # time that is out of step with its neighbours shows as a kink, not a zigzag.
         rows.sort(key=lambda r: (float(r["nbytes"]) if _finite(r.get("nbytes"))
                                  else float(r[x])))
-        st = _style(m)
         xs = [float(r[x]) for r in rows]
         ys = [float(r["psnr"]) for r in rows]
         line = to_rgba(st["color"], 0.9 if x == "nbytes" else 0.35)

@@ -546,6 +546,8 @@ def bench_table1(args: argparse.Namespace) -> dict[str, Any]:
     if ratios is not None and not all(k > 1 for k in ratios):
         raise UsageError(f"--sweep-ratios values must exceed 1, got {args.sweep_ratios!r}")
     command = "ttbtf " + " ".join(sys.argv[1:] if args.argv is None else args.argv)
+    ranks = (None if args.tucker_ranks is None
+             else _ints(args.tucker_ranks, "--tucker-ranks", 5))
     earlier = _earlier_rows(args.rows_from) if args.rows_from else {}
     results, sweeps = [], {}
     t0 = time.perf_counter()
@@ -555,8 +557,6 @@ def bench_table1(args: argparse.Namespace) -> dict[str, Any]:
             one = argparse.Namespace(**vars(args))
             one.input = name
             btf = open_input(one, scaled(sub, 0.0, 0.05))
-            ranks = (None if args.tucker_ranks is None
-                     else _ints(args.tucker_ranks, "--tucker-ranks", 5))
             res = earlier.get(btf.name)
             if res is not None:
                 if list(res["shape"]) != list(btf.shape):
