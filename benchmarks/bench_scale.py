@@ -31,11 +31,15 @@ Usage (``big`` writes about 11 GB of raw values; check ``df`` first)::
     flock /work/heavy.lock .venv/bin/python benchmarks/bench_scale.py batch --dir DIR
     flock /work/heavy.lock .venv/bin/python benchmarks/bench_scale.py model --dir DIR
 
+``quarter --only-store`` and ``model --only-store`` write the stores and stop, so that
+generating and timing can be jobs of their own; ``model --tiles 8`` measures only some
+points (the others are kept in ``DIR/model-points.json`` and not measured again).
+
 ``model``
     Time of the streamed TT-SVD of a 96 x 96 store against the tile size (8, 16, 32) and
     the engine (1 or 2 threads in process, LocalCluster of 1 or 2 workers), and a
     least-squares fit ``T = t0 + t_chunk chunks + t_value values / min(workers, cores)``
-    (docs/SCALE.md).
+    (docs/SCALE.md), with every point's residual.
 """
 
 from __future__ import annotations
@@ -193,7 +197,9 @@ def variant(name: str, store: str, memory: str, max_rank: int) -> dict[str, Any]
         data = st.to_btf().data
         t_read = time.perf_counter() - t0
         t1 = time.perf_counter()
-        tt = ttcore.tt_svd(data, 0.05, max_rank=max_rank)
+        # right to left, as the streamed TT-SVD runs (auto could pick the other sweep,
+        # whose ranks may differ slightly)
+        tt = ttcore.tt_svd(data, 0.05, max_rank=max_rank, sweep="right")
         extra = {"t_read_s": t_read, "t_tt_s": time.perf_counter() - t1}
     elif name == "streamed":
         tt = tt_svd_store(st, 0.05, max_rank=max_rank, memory=memory)
@@ -211,8 +217,12 @@ def variant(name: str, store: str, memory: str, max_rank: int) -> dict[str, Any]
 
 
 def part_quarter(args: argparse.Namespace) -> dict[str, Any]:
+    from ttcore.scale.budget import parse_size
+
     path = Path(args.dir) / "quarter.zarr"
     st, t_gen = _store(path, 200)
+    if args.only_store:
+        return {"store": str(path), "shape": list(st.shape), "t_generate_s": t_gen}
     rows = []
     for name in ("in-core", "streamed", "LocalCluster(2)"):
         res = _measured([sys.executable, str(Path(__file__)), "variant", "--name", name,
@@ -222,12 +232,23 @@ def part_quarter(args: argparse.Namespace) -> dict[str, Any]:
             "variant": name, "failed": res["stderr"]}
         row.update(wall_s=res["wall_s"], peak_rss_bytes=res["peak_rss_bytes"])
         rows.append(row)
-    ok = [r for r in rows if "error" in r]
-    same = (len({tuple(r["ranks"]) for r in ok}) == 1,
-            max((abs(r["error"] - ok[0]["error"]) for r in ok), default=None))
+    budget = parse_size(args.memory)
     return {"shape": list(st.shape), "raw_bytes": st.nbytes, "t_generate_s": t_gen,
-            "max_rank": args.max_rank, "rows": rows, "same_ranks": same[0],
-            "max_error_difference": same[1]}
+            "max_rank": args.max_rank, "memory": args.memory, "rows": rows,
+            **compare(rows, budget)}
+
+
+def compare(rows: list[dict[str, Any]], budget: int, tol: float = 1e-6) -> dict[str, Any]:
+    """Whether the contenders agree (all ran, same ranks, errors within ``tol``) and whether
+    every streamed one stayed within ``budget`` bytes of peak RSS."""
+    ok = [r for r in rows if "error" in r]
+    same_ranks = len(ok) == len(rows) and len({tuple(r["ranks"]) for r in ok}) == 1
+    diff = max((abs(r["error"] - ok[0]["error"]) for r in ok), default=math.inf)
+    streamed = [r for r in rows if r.get("variant") != "in-core"]
+    return {"all_ran": len(ok) == len(rows), "same_ranks": same_ranks,
+            "max_error_difference": diff, "equal": same_ranks and diff <= tol,
+            "streamed_within_budget": bool(streamed) and all(
+                r.get("peak_rss_bytes", math.inf) <= budget for r in streamed)}
 
 
 def part_batch(args: argparse.Namespace) -> dict[str, Any]:
@@ -301,13 +322,18 @@ def timing(store: str, engine: str, workers: int) -> dict[str, Any]:
             "ranks": list(tt.ranks), "error": tt.error, **extra}
 
 
+ENGINES = (("local", 1), ("local", 2), ("dask", 1), ("dask", 2))
+
+
 def part_model(args: argparse.Namespace) -> dict[str, Any]:
     """Streamed TT-SVD time against workers and chunk size, and a least-squares model.
 
     ``T = t0 + t_chunk * chunks + t_value * values / min(workers, cores)``: a fixed
     part (eigendecompositions, the in-core tail, task start-up), a per-chunk overhead
     (one read, one decompression, small BLAS calls) and the streamed arithmetic shared
-    by the workers.
+    by the workers. Every measured point is kept in ``DIR/model-points.json``, so the
+    part can run in steps (``--tiles 8``, then ``--tiles 16,32``) and a point already
+    measured is not measured again; the fit uses all points there.
     """
     from ttcore.btf import zarrstore
 
@@ -315,34 +341,70 @@ def part_model(args: argparse.Namespace) -> dict[str, Any]:
     src = Path(args.dir) / f"model-{size}-16.zarr"
     if not zarrstore.is_store(src):
         generate(src, size, 16)
-    points = []
-    for tile in (8, 16, 32):
+    tiles = [int(t) for t in args.tiles.split(",")]
+    for tile in tiles:
         path = Path(args.dir) / f"model-{size}-{tile}.zarr"
         if not zarrstore.is_store(path):
             base = zarrstore.open_store(src)
             zarrstore.write_store(path, base.shape, base.dtype,
                                   lambda t, b=base: np.asarray(b.array[t.key]),
                                   views=base.views, lights=base.lights, tile=tile)
-        for engine, workers in (("local", 1), ("local", 2), ("dask", 1), ("dask", 2)):
+    if args.only_store:
+        return {"stores": [str(Path(args.dir) / f"model-{size}-{t}.zarr") for t in tiles]}
+    saved = Path(args.dir) / "model-points.json"
+    points = json.loads(saved.read_text()) if saved.exists() else []
+    for tile in tiles:
+        path = Path(args.dir) / f"model-{size}-{tile}.zarr"
+        for engine, workers in ENGINES:
+            if any(p.get("size") == size and p.get("tile_arg") == tile
+                   and p.get("engine") == engine and p.get("workers") == workers
+                   and "seconds" in p for p in points):
+                continue
+            load = os.getloadavg()[0]
             res = _measured([sys.executable, str(Path(__file__)), "timing", "--store",
                              str(path), "--name", engine, "--workers", str(workers)],
                             args.timeout)
             row = json.loads(res["stdout"].strip().splitlines()[-1]) if res["rc"] == 0 else {
-                "engine": engine, "workers": workers, "tile": tile, "failed": res["stderr"]}
-            row["peak_rss_bytes"] = res["peak_rss_bytes"]
-            points.append(row)
+                "engine": engine, "workers": workers, "failed": res["stderr"]}
+            row.update(size=size, tile_arg=tile, peak_rss_bytes=res["peak_rss_bytes"],
+                       load_before=load, load_after=os.getloadavg()[0])
+            points = [p for p in points if not (p.get("size") == size and p.get("tile_arg")
+                                                == tile and p.get("engine") == engine
+                                                and p.get("workers") == workers)] + [row]
+            saved.write_text(json.dumps(points, indent=1))
     values = float(math.prod(zarrstore.open_store(src).shape))
-    cores = os.cpu_count() or 1
-    fit = {}
-    for engine in ("local", "dask"):
+    return {"shape": list(zarrstore.open_store(src).shape), "points": points,
+            "fit": fit_model(points, values, os.cpu_count() or 1)}
+
+
+def fit_model(points: list[dict[str, Any]], values: float, cores: int) -> dict[str, Any]:
+    """Least squares ``T = t0 + t_chunk chunks + t_value values / min(workers, cores)``
+    per engine, with every point's prediction and relative residual.
+
+    An engine with fewer points than the three unknowns, or whose points do not vary
+    both the chunk count and the workers, is reported as not fitted.
+    """
+    fit: dict[str, Any] = {}
+    for engine in sorted({p["engine"] for p in points if "seconds" in p}):
         pts = [p for p in points if p.get("engine") == engine and "seconds" in p]
         a = np.array([[1.0, p["chunks"], values / min(p["workers"], cores)] for p in pts])
         y = np.array([p["seconds"] for p in pts])
+        if len(pts) < 3 or np.linalg.matrix_rank(a) < 3:
+            fit[engine] = {"fitted": False, "points": len(pts),
+                           "why": "needs 3 points varying both chunks and workers"}
+            continue
         coef, *_ = np.linalg.lstsq(a, y, rcond=None)
         pred = a @ coef
-        fit[engine] = {"t0_s": coef[0], "t_chunk_s": coef[1], "t_value_ns": coef[2] * 1e9,
-                       "max_rel_residual": float(np.max(np.abs(pred - y) / y))}
-    return {"shape": list(zarrstore.open_store(src).shape), "points": points, "fit": fit}
+        rel = (pred - y) / y
+        fit[engine] = {"fitted": True, "points": len(pts), "t0_s": float(coef[0]),
+                       "t_chunk_s": float(coef[1]), "t_value_ns": float(coef[2] * 1e9),
+                       "rms_rel_residual": float(np.sqrt(np.mean(rel ** 2))),
+                       "max_rel_residual": float(np.max(np.abs(rel))),
+                       "residuals": [{"tile": p["tile"], "chunks": p["chunks"],
+                                      "workers": p["workers"], "measured_s": p["seconds"],
+                                      "model_s": float(q), "rel": float(r)}
+                                     for p, q, r in zip(pts, pred, rel, strict=True)]}
+    return fit
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -356,6 +418,9 @@ def main(argv: list[str] | None = None) -> int:
                    "otherwise assumes rank 22801 for the first projection)")
     p.add_argument("--batch-size", type=int, default=128)
     p.add_argument("--model-size", type=int, default=96, help="texels a side, model part")
+    p.add_argument("--tiles", default="8,16,32", help="tile sizes of the model part")
+    p.add_argument("--only-store", action="store_true",
+                   help="quarter/model: write the part's stores and stop (a job of its own)")
     p.add_argument("--workers", type=int, default=1)
     p.add_argument("--timeout", type=float, default=7200)
     p.add_argument("--name"), p.add_argument("--store"), p.add_argument("--out")

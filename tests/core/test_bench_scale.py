@@ -1,0 +1,74 @@
+"""benchmarks/bench_scale.py's checks and time model (the benchmark itself runs for hours)."""
+
+from __future__ import annotations
+
+import importlib.util
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("zarr")
+
+_PATH = Path(__file__).resolve().parents[2] / "benchmarks" / "bench_scale.py"
+_spec = importlib.util.spec_from_file_location("bench_scale", _PATH)
+assert _spec is not None and _spec.loader is not None
+bench = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(bench)
+
+
+def _row(name: str, ranks: list[int], error: float, rss: int) -> dict:
+    return {"variant": name, "ranks": ranks, "error": error, "peak_rss_bytes": rss}
+
+
+def test_compare_states_equality_and_budget() -> None:
+    rows = [_row("in-core", [1, 5, 4, 3, 2, 1], 0.0499, 9000),
+            _row("streamed", [1, 5, 4, 3, 2, 1], 0.0499 + 4e-7, 900),
+            _row("LocalCluster(2)", [1, 5, 4, 3, 2, 1], 0.0499 - 2e-7, 800)]
+    out = bench.compare(rows, budget=1000)
+    assert out["equal"] and out["same_ranks"] and out["streamed_within_budget"]
+    assert out["max_error_difference"] == pytest.approx(4e-7)
+
+    rows[2]["error"] = 0.0499 + 2e-6  # an error off by more than 1e-6
+    assert not bench.compare(rows, 1000)["equal"]
+    rows[2] = _row("LocalCluster(2)", [1, 5, 4, 4, 2, 1], 0.0499, 800)  # another rank
+    assert not bench.compare(rows, 1000)["same_ranks"]
+    rows[2] = _row("LocalCluster(2)", [1, 5, 4, 3, 2, 1], 0.0499, 1001)  # over the budget
+    out = bench.compare(rows, 1000)
+    assert out["equal"] and not out["streamed_within_budget"]
+    rows[2] = {"variant": "LocalCluster(2)", "failed": "boom", "peak_rss_bytes": 10}
+    out = bench.compare(rows, 1000)
+    assert not out["all_ran"] and not out["equal"]  # a failed contender is not "equal"
+
+
+def test_fit_model_recovers_the_coefficients_and_reports_residuals() -> None:
+    values, cores = 1e8, 2
+    t0, t_chunk, t_value = 3.0, 0.05, 2e-8
+    points = []
+    for tile, chunks in ((8, 144), (16, 36), (32, 9)):
+        for workers in (1, 2, 4):  # 4 workers on 2 cores share like 2
+            t = t0 + t_chunk * chunks + t_value * values / min(workers, cores)
+            points.append({"engine": "dask", "tile": [tile, tile], "chunks": chunks,
+                           "workers": workers, "seconds": t * (1.01 if tile == 8 else 1.0)})
+    fit = bench.fit_model(points, values, cores)["dask"]
+    assert fit["fitted"] and fit["points"] == 9
+    assert fit["t_value_ns"] == pytest.approx(t_value * 1e9, rel=0.05)
+    assert fit["t0_s"] == pytest.approx(t0, rel=0.1)
+    assert 0 < fit["max_rel_residual"] < 0.02
+    assert len(fit["residuals"]) == 9
+    # one worker count only: t0 and t_value cannot be told apart
+    one = [p for p in points if p["workers"] == 1]
+    assert not bench.fit_model(one, values, cores)["dask"]["fitted"]
+
+
+def test_variants_agree_on_a_small_store(tmp_path: Path) -> None:
+    """In-core and streamed contenders of the quarter part: same ranks, errors within 1e-6."""
+    store = tmp_path / "s.zarr"
+    bench.generate(store, 8, tile=4)
+    inc = bench.variant("in-core", str(store), "200MB", 2000)
+    st = bench.variant("streamed", str(store), "200MB", 2000)
+    assert inc["ranks"] == st["ranks"]
+    assert math.isclose(inc["error"], st["error"], abs_tol=1e-6)
+    assert 0 < st["error"] <= 0.05
+    assert np.all(np.array(st["ranks"]) >= 1)
