@@ -422,3 +422,24 @@ def test_scene_renders_a_151_direction_factored_btf(tmp_path: Path) -> None:
         f = R.render(plane, src, cam, light, d, d, frame_plan=p)
         want = src.slice({3: v, 4: li}).transpose(1, 0, 2)[::-1]
         np.testing.assert_allclose(f.image, want, rtol=1e-6, atol=1e-6)
+
+
+def test_a_factored_btf_counts_bytes_as_every_decomposition(tmp_path: Path) -> None:
+    """``nbytes(dtype)`` is the stored coefficients (the Decomposition interface), so a
+    compression ratio or a summary of a FactoredBTF works as for a TT or a Tucker."""
+    from ttcore.codec.result import CompressedBTF
+
+    btf = tb.load(_write(tmp_path, _container(ks=(3, 4, 2))))
+    d = btf.data
+    assert isinstance(d, FactoredBTF)
+    n = (V * L + W * H) * (3 + 4 + 2)
+    assert d.n_params == n
+    assert d.nbytes() == 2 * n and d.nbytes("float32") == 4 * n
+    assert d.compression_ratio() == pytest.approx(W * H * 3 * V * L / (2 * n))
+    assert d.compression_ratio(np.float32, raw_itemsize=4) == pytest.approx(
+        W * H * 3 * V * L / n)
+    summary = CompressedBTF(decomposition=d, order=(0, 1, 2, 3, 4), name="m", views=btf.views,
+                            lights=btf.lights, encoding=btf.encoding).summary()
+    assert summary["nbytes"] == 2 * n
+    info = ubo2014.info(tmp_path / "m.btf")
+    assert info["dense_bytes"] == W * H * 3 * V * L * 4 and info["decode_bytes"] == 4 * n

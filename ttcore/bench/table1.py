@@ -233,13 +233,14 @@ def sweep(btf: BTF, eps: Sequence[float] | None = None, ratios: Sequence[float] 
     out: list[dict[str, Any]] = []
     swept = [m for m in methods.all_methods() if m.sweep is not None]
     order = codec.order_names(codec.DEFAULT_ORDER)
+    data = np.asarray(btf.data)  # decoded once for all sweeps when lazy
     for i, m in enumerate(swept):
         pts = eps if m.sweep_axis == "tolerance" else ratios
         pts = m.sweep_points if pts is None else pts
         sub = scaled(progress, i / len(swept), (i + 1) / len(swept))
         report(sub, 0.0, f"{m.short} sweep of {btf.name}")
         assert m.sweep is not None
-        for s in m.sweep(btf.data, points=pts, progress=scaled(sub, 0.0, 0.6)):
+        for s in m.sweep(data, points=pts, progress=scaled(sub, 0.0, 0.6)):
             res = codec.wrap(btf, s.decomposition, settings={
                 "method": m.name, **s.settings, "storage": "float16", "order": order,
                 **s.stats}, t_decompose=s.t_decompose)

@@ -46,7 +46,7 @@ import os
 import struct
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, BinaryIO, Literal
+from typing import IO, Any, Literal
 
 import numpy as np
 
@@ -358,11 +358,11 @@ def read_container(path: str | os.PathLike[str]) -> Container:
         transform = np.array(cur.array("<f4", (3, 3), "the colour transform"))
         extra.update(components=k_all, color_model=model, color_mean=mean,
                      color_transform=transform)
-        blocks, size = [], None
+        blocks, size = [], 0  # nc >= 1 (the channel count is checked): size gets set
         for c in range(nc):
             what = f"channel {c}"
             sc = _scalar(cur, f"{what}'s scalar size")
-            if size is not None and sc != size:
+            if c and sc != size:
                 raise cur.fail(f"{what} stores {sc}-byte scalars, channel 0 {size}-byte",
                                hint="all channels must share one precision")
             size = sc
@@ -476,7 +476,7 @@ def _check_factors(c: Container) -> None:
                          "ext_version >= 1")
 
 
-def _write_array(fh: BinaryIO, a: np.ndarray, dtype: np.dtype, rows: int = 1 << 16) -> None:
+def _write_array(fh: IO[bytes], a: np.ndarray, dtype: np.dtype, rows: int = 1 << 16) -> None:
     """Write ``a`` as ``dtype`` in row blocks (no full-size converted copy)."""
     flat = a.reshape(a.shape[0], -1) if a.ndim > 1 else a.reshape(-1, 1)
     for r in range(0, flat.shape[0], rows):
@@ -488,7 +488,7 @@ def _write_array(fh: BinaryIO, a: np.ndarray, dtype: np.dtype, rows: int = 1 << 
         fh.write(np.ascontiguousarray(conv).tobytes())
 
 
-def write_container(fh: BinaryIO, container: Container) -> int:
+def write_container(fh: IO[bytes], container: Container) -> int:
     """Serialise ``container`` to an open binary file; returns the bytes written.
 
     The factors are cast to the header's scalar type (a half-float input round-trips

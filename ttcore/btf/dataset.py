@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import abc
+import math
 from dataclasses import dataclass, field, replace
 from typing import Any, Literal
 
@@ -32,9 +33,27 @@ class LazyArray(abc.ABC):
     data maximum and :meth:`display_peak` a cheap display scale.
     """
 
-    shape: tuple[int, ...]
-    ndim: int
-    dtype: np.dtype
+    @property
+    @abc.abstractmethod
+    def shape(self) -> tuple[int, ...]: ...
+
+    @property
+    def ndim(self) -> int:
+        return len(self.shape)
+
+    @property
+    def size(self) -> int:
+        """Number of values (as ``numpy.ndarray.size``)."""
+        return math.prod(self.shape)
+
+    @property
+    def itemsize(self) -> int:
+        """Bytes of one decoded value."""
+        return self.dtype.itemsize
+
+    @property
+    @abc.abstractmethod
+    def dtype(self) -> np.dtype: ...
 
     @abc.abstractmethod
     def __getitem__(self, key: Any) -> Any: ...
@@ -71,7 +90,7 @@ class BTF:
         Where the data came from (source path, generator and parameters, crops).
     """
 
-    data: np.ndarray
+    data: np.ndarray | LazyArray
     views: Directions
     lights: Directions
     encoding: Encoding = "srgb8"

@@ -88,13 +88,13 @@ class _Store:
         cache = self.u32 if which == "u" else self.w32
         src = self.u[c] if which == "u" else self.w[c]
         full = cache.get(id(src) if which == "w" and self.shared else c)
-        if full is None and (rows is None or which == "u"):
+        # np.take: a row gather several times faster than fancy indexing (measured)
+        if full is None:
+            if rows is not None and which == "w":  # W is large: gather only these rows
+                return np.take(src, rows, axis=0).astype(np.float32)
             # U (direction pairs x k) is small: one float32 copy serves every later query
             full = self.warm(which, c)
-        # np.take: a row gather several times faster than fancy indexing (measured)
-        if full is not None:
-            return full if rows is None else np.take(full, rows, axis=0)
-        return np.take(src, rows, axis=0).astype(np.float32)
+        return full if rows is None else np.take(full, rows, axis=0)
 
     def warm(self, which: str, c: int) -> np.ndarray:
         cache = self.u32 if which == "u" else self.w32
@@ -223,12 +223,9 @@ class FactoredBTF(Decomposition, LazyArray):
 
     @property
     def itemsize(self) -> int:
+        """Bytes of one decoded value (``size * itemsize`` is the decoded size;
+        :meth:`nbytes` counts the stored factors, as for every decomposition)."""
         return 4
-
-    @property
-    def nbytes(self) -> int:
-        """Bytes the decoded array would take."""
-        return self.size * 4
 
     @property
     def ranks(self) -> tuple[int, ...]:
@@ -403,7 +400,7 @@ class FactoredBTF(Decomposition, LazyArray):
 
     def full(self, max_bytes: int | None = None) -> np.ndarray:
         """Decode everything (refused when it would not fit; see :meth:`Decomposition.full`)."""
-        need = self.nbytes
+        need = self.size * self.itemsize
         if max_bytes is not None and need > max_bytes:
             from .._validate import InsufficientMemoryError
 

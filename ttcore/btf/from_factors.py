@@ -87,8 +87,8 @@ def factor_parts(src: FactoredBTF) -> tuple[np.ndarray, np.ndarray]:
     else:
         for i, c in enumerate(used):
             s[:, offs[i]:offs[i + 1]] = st.factor("w", c, tex)
-            for j in np.flatnonzero(cs == c):
-                t[offs[i]:offs[i + 1], j] = st.factor("u", c, dirs).T
+            for col in np.flatnonzero(cs == c):
+                t[offs[i]:offs[i + 1], col] = st.factor("u", c, dirs).T
     return s.reshape(X, Y, K), t.reshape(K, C, V, L)
 
 
@@ -249,12 +249,12 @@ def tucker_from_factors(src: FactoredBTF, ranks: int | Sequence[int] | None = No
         if len(rk) != 5 or min(rk) < 1:
             raise ValueError(f"ranks must be an int or 5 ints >= 1, got {ranks!r}")
         rk = [min(r, n) for r, n in zip(rk, shape, strict=True)]
-    else:
+    if eps is not None:
         eps = check_eps(eps)
     s0, t0 = factor_parts(src)
     norm2 = _sq_norm_parts(s0, t0)
     order = sorted(range(5), key=lambda n: (-shape[n], n))
-    factors: list[np.ndarray | None] = [None] * 5
+    found: dict[int, np.ndarray] = {}
     budget = (eps or 0.0) ** 2 * norm2
     s, t = s0, t0
     for j, n in enumerate(order):
@@ -266,8 +266,9 @@ def tucker_from_factors(src: FactoredBTF, ranks: int | Sequence[int] | None = No
             budget = max(0.0, budget - float(tail[r]))
         else:
             r = rk[n]
-        factors[n] = np.ascontiguousarray(vec[:, :r])
-        s, t = _project(s, t, [factors[n] if m == n else None for m in range(5)])
+        found[n] = np.ascontiguousarray(vec[:, :r])
+        s, t = _project(s, t, [found[n] if m == n else None for m in range(5)])
+    factors = [found[n] for n in range(5)]
     errors = [_error(norm2, s, t)]
     for it in range(iters):
         new = list(factors)
@@ -285,7 +286,7 @@ def tucker_from_factors(src: FactoredBTF, ranks: int | Sequence[int] | None = No
     check_memory(math.prod(core_shape) * 8 * 2, f"the Tucker core {core_shape}")
     core = (s.reshape(-1, k) @ t.reshape(k, -1)).reshape(core_shape)
     report(progress, 1.0, "Tucker from the factors: done")
-    return Tucker(core, [f for f in factors if f is not None], error=errors[-1],
+    return Tucker(core, factors, error=errors[-1],
                   errors_per_iteration=errors, norm=math.sqrt(norm2))
 
 

@@ -164,7 +164,7 @@ def info(path: str | os.PathLike[str]) -> dict[str, Any]:
            "theta_max": float(np.degrees(max(h.view_angles[:, 0].max(),
                                              h.light_angles[:, 0].max()))),
            "file_bytes": p.stat().st_size, "factor_bytes": container.nbytes,
-           "dense_bytes": data.nbytes, "decode_bytes": data.n_params * 4}
+           "dense_bytes": data.size * data.itemsize, "decode_bytes": data.n_params * 4}
     return out
 
 

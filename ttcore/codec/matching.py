@@ -104,7 +104,7 @@ def match(btf: BTF, reference: CompressedBTF, method: str | None = None,
     def errors(dec: Decomposition) -> Mapping[str, float]:
         return measure(btf, dec.astype(cast).astype(np.float32), parsed)
 
-    picks = m.match(btf.data, order=parsed, target_error=target_err,
+    picks = m.match(np.asarray(btf.data), order=parsed, target_error=target_err,
                     target_nbytes=budget_bytes, storage=storage, measure=errors,
                     progress=progress, steps=steps)
     t_search = time.perf_counter() - t_start

@@ -28,6 +28,14 @@ from ..linalg.norms import relative_difference
 __all__ = ["Decomposition", "balance_powers_of_two", "distinct_rows", "pack_rows"]
 
 
+def _floating(dtype: DTypeLike) -> np.dtype:
+    """``dtype`` as a numpy dtype; a ``ValueError`` unless it is a floating-point type."""
+    dt = np.dtype(dtype)
+    if not np.issubdtype(dt, np.floating):
+        raise ValueError(f"dtype must be a floating-point type, got {dt}")
+    return dt
+
+
 def balance_powers_of_two(arrays: Sequence[np.ndarray], dtype: DTypeLike = np.float16,
                           absorb: int = -1) -> list[np.ndarray]:
     """Rescale the factors of a multilinear product so they all fit a narrow float type.
@@ -57,7 +65,8 @@ def balance_powers_of_two(arrays: Sequence[np.ndarray], dtype: DTypeLike = np.fl
     Raises
     ------
     ValueError
-        If a balanced array still exceeds the largest finite value of ``dtype``.
+        If ``dtype`` is not a floating-point type, or a balanced array still exceeds its
+        largest finite value.
     """
     maxes = [float(np.max(np.abs(a))) if a.size else 0.0 for a in arrays]
     if not arrays or min(maxes) == 0.0:
@@ -68,7 +77,7 @@ def balance_powers_of_two(arrays: Sequence[np.ndarray], dtype: DTypeLike = np.fl
         exps = [int(round(target - lg)) for lg in logs]
         exps[absorb] -= sum(exps)
         scaled = [np.ldexp(a, e) for a, e in zip(arrays, exps, strict=True)]
-    limit = float(np.finfo(np.dtype(dtype)).max)
+    limit = float(np.finfo(_floating(dtype)).max)
     top = max((float(np.max(np.abs(a))) for a in scaled if a.size), default=0.0)
     if top > limit:
         raise ValueError(f"cannot be stored as {np.dtype(dtype)}: a coefficient of magnitude "
@@ -249,13 +258,8 @@ class Decomposition(abc.ABC):
                                  f"{self.shape[ax]}")
         return out
 
-    @staticmethod
-    def _float_dtype(dtype: DTypeLike) -> np.dtype:
-        """``dtype`` for :meth:`astype`; a ``ValueError`` unless it is a floating-point type."""
-        dt = np.dtype(dtype)
-        if not np.issubdtype(dt, np.floating):
-            raise ValueError(f"dtype must be a floating-point type, got {dt}")
-        return dt
+    #: ``dtype`` for :meth:`astype`; a ``ValueError`` unless it is a floating-point type.
+    _float_dtype = staticmethod(_floating)
 
     def _carry_storage_error(self, cast: Decomposition, narrower: bool,
                              inner: Callable[[Decomposition, Decomposition], float]) -> None:

@@ -161,8 +161,9 @@ def expose(radiance: NDArray[np.float32],
 def quant_tables(quality: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Luma and chroma quantisation tables at IJG ``quality`` (libjpeg's scaling)."""
     scale = 5000.0 / quality if quality < 50 else 200.0 - 2.0 * quality
-    return tuple(np.clip(np.floor((t * scale + 50.0) / 100.0), 1, 255)  # type: ignore[return-value]
-                 for t in (_Q_LUMA, _Q_CHROMA))
+    luma, chroma = (np.clip(np.floor((t * scale + 50.0) / 100.0), 1, 255)
+                    for t in (_Q_LUMA, _Q_CHROMA))
+    return luma, chroma
 
 
 def _blocks_roundtrip(plane: NDArray[np.float32], table: NDArray[np.float64]) -> NDArray[np.float32]:

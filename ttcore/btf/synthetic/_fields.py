@@ -98,7 +98,8 @@ def voronoi(n: int, cells: int, rng_key: list[int], jitter: float = 0.8
 def palette(weights: list[NDArray[np.float64]], colours: list[tuple[float, float, float]]
              ) -> NDArray[np.float64]:
     """Sum of ``weight * colour`` (linear RGB) -> ``(n, n, 3)``."""
-    return sum(w[..., None] * np.asarray(c) for w, c in zip(weights, colours, strict=True))
+    return sum((w[..., None] * np.asarray(c) for w, c in zip(weights, colours, strict=True)),
+               np.zeros(()))
 
 
 def full(n: int, value: float) -> NDArray[np.float64]:
