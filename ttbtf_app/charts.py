@@ -254,7 +254,7 @@ def rank_profile(ax: Any, results: Sequence[Record], axis_names: Sequence[str] =
         order = str(r.get("order") or "".join(axis_names))
         if order not in orders:
             orders.append(order)
-        inner = _bonds(r["ranks"], n)
+        inner = _bonds(r["ranks"], n) or []
         ax.plot(np.arange(len(inner)) + 0.5, inner, marker=method_style(
             str(r.get("method")))["marker"], color=_colour(r), linewidth=1.8,
             label=f"{names[id(r)]} (bonds)")
@@ -300,7 +300,9 @@ def sweep_figure(sweep: Sequence[Record], table: Sequence[Record] = (), title: s
 
     fig = Figure(figsize=(13, 4), layout="constrained")
     axes = fig.subplots(1, 3)
-    for ax, x in zip(axes, ("nbytes", "t_random_ms", "t_decompose_s"), strict=True):
+    xs: tuple[Literal["nbytes", "t_random_ms", "t_decompose_s"], ...] = (
+        "nbytes", "t_random_ms", "t_decompose_s")
+    for ax, x in zip(axes, xs, strict=True):
         speed_accuracy(ax, sweep, x=x, marks=table)
         if ax.get_legend() is not None:
             ax.get_legend().remove()

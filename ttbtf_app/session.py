@@ -17,6 +17,7 @@ import numpy as np
 
 import ttcore
 from ttcore.btf import AXES, BTF
+from ttcore.codec import Storage
 
 __all__ = ["AXES", "Dataset", "JobSpec", "Result", "ViewState", "angular_error", "display_rgb",
            "open_path", "spatial_error"]
@@ -198,7 +199,8 @@ class Dataset:
 
     @classmethod
     def from_compressed(cls, c: Any, path: str | None = None) -> Dataset:
-        return cls(str(c.name), tuple(int(s) for s in c.shape), c.views, c.lights,
+        x, y, ch, v, lt = (int(s) for s in c.shape)
+        return cls(str(c.name), (x, y, ch, v, lt), c.views, c.lights,
                    str(c.encoding), None, path)
 
     @property
@@ -294,7 +296,7 @@ class JobSpec:
     eps: float | None = ttcore.methods.DEFAULT_EPS
     ranks: tuple[int, ...] | int | None = None  # the method's rank parameter (then no eps)
     order: tuple[str, ...] | str | None = None  # axis names, "auto" or None (paper's default)
-    storage: str = "float16"
+    storage: Storage = "float16"
     match: bool = False  # a baseline method only: also find the matched pairs
 
     @property

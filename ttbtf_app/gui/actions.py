@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Callable
+from functools import partial
 from typing import TYPE_CHECKING, Any
 
 from qtpy.QtGui import QAction, QKeySequence
@@ -60,7 +61,7 @@ class Menus:
         self.library.setToolTipsVisible(True)
         try:
             for name in ses.materials():
-                self.action(self.library, name, lambda n=name: w.open_synthetic(n), None,
+                self.action(self.library, name, partial(w.open_synthetic, name), None,
                             f"Generate the synthetic material '{name}'")
         except Exception as exc:  # the library is optional for the window to work
             log.warning("no synthetic library: %s", exc)
@@ -94,7 +95,7 @@ class Menus:
         self.action(v, "&Scene mode", lambda: vp.set_scene_mode(not vp.scene.scene_mode),
                     "Ctrl+M", "Render the BTF per texel on the mesh, or show one slice")
         for text, key, da, de in LIGHT_STEPS:
-            self.action(v, text, lambda da=da, de=de: vp.move_light(da, de), key,
+            self.action(v, text, partial(vp.move_light, da, de), key,
                         f"Scene mode: move the light ({text.replace('&', '').lower()})")
         v.addSeparator()
         for dock in self.w.findChildren(QDockWidget):
@@ -120,6 +121,6 @@ class Menus:
         self.recent.clear()
         files = self.w.settings.recent_files()
         for path in files:
-            self.action(self.recent, path, lambda p=path: self.w.open_path(p), None,
+            self.action(self.recent, path, partial(self.w.open_path, path), None,
                         f"Open {path}")
         self.recent.setEnabled(bool(files))

@@ -31,6 +31,7 @@ from qtpy.QtWidgets import (
 
 import ttcore
 from ttcore.btf import AXES
+from ttcore.codec import Storage
 
 from .. import session as ses
 from ..session import JobSpec
@@ -152,8 +153,8 @@ class OrderBox(QGroupBox):
                                   "method, known before the run")
         ol.addWidget(self.cost_note)
         self.changed.connect(self._explain)
-        self.earlier.clicked.connect(lambda: self.move(-1))
-        self.later.clicked.connect(lambda: self.move(1))
+        self.earlier.clicked.connect(lambda: self.move_mode(-1))
+        self.later.clicked.connect(lambda: self.move_mode(1))
         self.default.clicked.connect(lambda: self.set_order(AXES))
         self.auto.toggled.connect(self._auto)
         self.set_order(AXES)
@@ -173,7 +174,7 @@ class OrderBox(QGroupBox):
             self.list.item(i).setTextAlignment(Qt.AlignmentFlag.AlignCenter)
         self.changed.emit()
 
-    def move(self, step: int) -> None:
+    def move_mode(self, step: int) -> None:
         """Move the selected mode ``step`` places (negative: earlier)."""
         row = self.list.currentRow()
         new = row + step
@@ -338,7 +339,7 @@ class CompressionPanel(QWidget):
         order: Any = "auto" if self.order_box.auto.isChecked() else self.order()
         if order == AXES:
             order = None
-        storage = "float16" if self.half.isChecked() else "float32"
+        storage: Storage = "float16" if self.half.isChecked() else "float32"
         out = []
         for name in self.methods():
             m = ses.method_record(name)

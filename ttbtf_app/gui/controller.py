@@ -10,6 +10,7 @@ from __future__ import annotations
 import logging
 import os
 from collections.abc import Callable
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -123,7 +124,7 @@ class Controller(QObject):
         out = []
         for spec in specs:
             job = self.jobs.submit(spec.describe(),
-                                   lambda progress, s=spec: ses.run_job(btf, s, progress))
+                                   partial(ses.run_job, btf, spec))
             job.context = self.dataset
             out.append(job)
         self.message.emit(f"Queued {len(out)} job(s)", 3000)

@@ -163,9 +163,9 @@ class ErrorMapsWidget(QWidget):
         on = fraction is not None
         for w in (self.busy_label, self.busy_bar, self.busy_cancel):
             w.setVisible(on)
-        if on:
+        if fraction is not None:
             self.busy_label.setText(f"Angular maps: {message}")
-            self.busy_bar.setValue(int(1000 * float(fraction)))
+            self.busy_bar.setValue(int(1000 * fraction))
 
     def set_shared(self, shared: bool) -> None:
         self.shared = bool(shared)

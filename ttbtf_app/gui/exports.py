@@ -83,9 +83,15 @@ class Exports:
                 "ttbtf:settings": r.settings_text() if r is not None else "",
                 "ttbtf:view": str(v), "ttbtf:light": str(l)}
 
+        btf = ds.btf
+
         def save(p: str) -> None:
-            img = (np.asarray(r.compressed.image(v, l), dtype=np.float32) if r is not None
-                   else ses.original_image(ds.btf, v, l))
+            if r is not None:
+                img = np.asarray(r.compressed.image(v, l), dtype=np.float32)
+            elif btf is not None:
+                img = ses.original_image(btf, v, l)
+            else:  # checked above: nothing to export
+                return
             write_image(p, img, ds.encoding, ds.peak, metadata=meta)
 
         self._save_with(save, path, "the slice", what)

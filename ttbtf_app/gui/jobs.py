@@ -16,6 +16,7 @@ import time
 from collections import deque
 from collections.abc import Callable, Generator
 from dataclasses import dataclass
+from functools import partial
 from typing import Any
 
 from qtpy.QtCore import QObject, QThreadPool, Signal
@@ -223,7 +224,7 @@ class JobManager(QObject):
         worker.returned.connect(job._on_returned)
         worker.errored.connect(job._on_errored)
         worker.warned.connect(job._on_warned)
-        worker.finished.connect(lambda j=job: self._on_worker_finished(j))
+        worker.finished.connect(partial(self._on_worker_finished, job))
         job.state, job.message, job.started_at = RUNNING, "starting", time.perf_counter()
         job._last = (0.0, job.started_at)
         job.changed.emit()

@@ -98,14 +98,14 @@ class JobsPanel(QWidget):
         self._rows = QVBoxLayout(self._rows_host)
         self._rows.setContentsMargins(0, 0, 0, 0)
         self._rows.addStretch(1)
-        self.scroll = QScrollArea()
-        self.scroll.setWidgetResizable(True)
-        self.scroll.setWidget(self._rows_host)
-        lay.addWidget(self.scroll, 1)
+        self.area = QScrollArea()
+        self.area.setWidgetResizable(True)
+        self.area.setWidget(self._rows_host)
+        lay.addWidget(self.area, 1)
         bottom = QHBoxLayout()
         self.cancel_all = QPushButton("Cancel all")
         self.cancel_all.setToolTip("Cancel every queued and running job (Ctrl+.)")
-        self.cancel_all.clicked.connect(lambda: [m.cancel_all() for m in self.managers])
+        self.cancel_all.clicked.connect(self._cancel_all)
         self.clear = QPushButton("Clear finished")
         self.clear.setToolTip("Remove finished, failed and cancelled jobs from this list")
         self.clear.clicked.connect(self.clear_finished)
@@ -127,14 +127,14 @@ class JobsPanel(QWidget):
         job.changed.connect(self._reorder)
         self.rows.append(row)
         self._reorder()
-        self.scroll.ensureWidgetVisible(row)
+        self.area.ensureWidgetVisible(row)
         QTimer.singleShot(0, lambda: self._show(row))  # once the layout has its geometry
         if not self.timer.isActive():
             self.timer.start()
 
     def _show(self, row: _JobRow) -> None:
         if row in self.rows:
-            self.scroll.ensureWidgetVisible(row)
+            self.area.ensureWidgetVisible(row)
 
     def _key(self, row: _JobRow) -> tuple[int, int]:
         """Running first, then queued in the order they will run, then finished, newest
@@ -165,6 +165,10 @@ class JobsPanel(QWidget):
                 row.refresh()
         if not any(m.active() for m in self.managers):
             self.timer.stop()
+
+    def _cancel_all(self) -> None:
+        for m in self.managers:
+            m.cancel_all()
 
     def clear_finished(self) -> None:
         for row in [r for r in self.rows if not r.job.active]:

@@ -286,7 +286,8 @@ class PyVistaRenderer(Renderer):
 
     def text_colour(self, cell: int) -> tuple[float, float, float]:
         """The caption colour of ``cell`` as RGB in [0, 1] (for tests)."""
-        return tuple(self._cells[cell].text.GetTextProperty().GetColor())  # type: ignore
+        r, g, b = self._cells[cell].text.GetTextProperty().GetColor()
+        return float(r), float(g), float(b)
 
     def text_size(self, cell: int) -> int:
         """The caption's font size in pixels (for tests)."""

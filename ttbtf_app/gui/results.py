@@ -6,7 +6,8 @@ import csv
 import os
 from typing import Any
 
-from qtpy.QtCore import QAbstractTableModel, QModelIndex, QSortFilterProxyModel, Qt, Signal
+from qtpy.QtCore import (QAbstractTableModel, QModelIndex, QPersistentModelIndex,
+                         QSortFilterProxyModel, Qt, Signal)
 from qtpy.QtGui import QColor
 from qtpy.QtWidgets import (
     QAbstractItemView,
@@ -22,6 +23,9 @@ from qtpy.QtWidgets import (
 
 from ..charts import RESULT_COLOURS
 from ..session import Result, listed_methods, method_colour
+
+#: What Qt's model methods take as an index.
+Index = QModelIndex | QPersistentModelIndex
 
 __all__ = ["COLUMNS", "ResultsModel", "ResultsProxy", "ResultsView", "write_csv"]
 
@@ -112,13 +116,13 @@ class ResultsModel(QAbstractTableModel):
         return [dict(r) for r in self._records]
 
     # ---- Qt model --------------------------------------------------------------------
-    def rowCount(self, parent: QModelIndex = QModelIndex()) -> int:  # noqa: B008, N802
+    def rowCount(self, parent: Index = QModelIndex()) -> int:  # noqa: B008, N802
         return 0 if parent.isValid() else len(self._results)
 
-    def columnCount(self, parent: QModelIndex = QModelIndex()) -> int:  # noqa: B008, N802
+    def columnCount(self, parent: Index = QModelIndex()) -> int:  # noqa: B008, N802
         return 0 if parent.isValid() else len(COLUMNS)
 
-    def data(self, index: QModelIndex, role: int = Qt.ItemDataRole.DisplayRole) -> Any:
+    def data(self, index: Index, role: int = Qt.ItemDataRole.DisplayRole) -> Any:
         if not index.isValid():
             return None
         rec = self._records[index.row()]
@@ -159,7 +163,7 @@ class ResultsProxy(QSortFilterProxyModel):
         self.setFilterKeyColumn(0)
         self.setFilterCaseSensitivity(Qt.CaseSensitivity.CaseInsensitive)
 
-    def lessThan(self, left: QModelIndex, right: QModelIndex) -> bool:  # noqa: N802
+    def lessThan(self, left: Index, right: Index) -> bool:  # noqa: N802
         a, b = left.data(SORT_ROLE), right.data(SORT_ROLE)
         try:
             return bool(a < b)

@@ -81,6 +81,13 @@ class Scene:
         The slots (default :func:`default_slots`) and each viewport's title.
     font_size
         Caption size in pixels (the window passes the platform's).
+
+    Attributes
+    ----------
+    shown_methods, mesh_name, source_mesh, scene_mode, layout, stale
+        What is shown: read them, change them through the ``set_*`` methods (``stale``: the
+        pictures are being replaced, each shows :data:`STALE_TEXT`; ``source_mesh``: the
+        geometry with its atlas texture coordinates).
     """
 
     def __init__(self, renderer: Renderer, slots: Sequence[str] | None = None,
@@ -97,15 +104,15 @@ class Scene:
                         self.methods else CAPTION_COLOUR for s in self.slots}
         self._default_colours = dict(self.colours)
         self.font_size = font_size
-        self._shown_methods: tuple[str, ...] = self.methods
-        self._mesh_name = "plane"
-        self._source: RMesh = builtin_mesh("plane")
-        self._scene_mode = False
+        self.shown_methods: tuple[str, ...] = self.methods
+        self.mesh_name = "plane"
+        self.source_mesh: RMesh = builtin_mesh("plane")
+        self.scene_mode = False
+        self.stale = False
+        self.layout = "compare"
         self._textures: dict[str, np.ndarray | None] = dict.fromkeys(self.slots)
         self._captions: dict[str, str] = dict.fromkeys(self.slots, "")
         self._rects: dict[str, Rect | None] = dict.fromkeys(self.slots)
-        self._stale = False
-        self._layout = "compare"
         self._on_camera: Callable[[], None] | None = None
         self.renderer.set_mesh_visible(self.slots.index(INFO), False)
         self._rebuild()
@@ -114,45 +121,22 @@ class Scene:
 
     # ---- state -----------------------------------------------------------------------
     @property
-    def mesh_name(self) -> str:
-        return self._mesh_name
-
-    @property
-    def layout(self) -> str:
-        return self._layout
-
-    @property
-    def source_mesh(self) -> RMesh:
-        """The shown geometry as :class:`ttcore.render.Mesh` (atlas texture coordinates)."""
-        return self._source
-
-    @property
-    def scene_mode(self) -> bool:
-        return self._scene_mode
-
-    @property
-    def stale(self) -> bool:
-        """The pictures are being replaced (each shows :data:`STALE_TEXT`)."""
-        return self._stale
-
-    @property
     def shown(self) -> tuple[str, ...]:
         """The slots the grid shows: top row, then bottom row."""
-        top = (ORIGINAL, *self._shown_methods)
-        return (*top, INFO, *(error_slot(m) for m in self._shown_methods))
-
-    @property
-    def shown_methods(self) -> tuple[str, ...]:
-        return self._shown_methods
+        top = (ORIGINAL, *self.shown_methods)
+        return (*top, INFO, *(error_slot(m) for m in self.shown_methods))
 
     @property
     def repeat(self) -> tuple[float, float]:
         """Texture tiles across the mesh: the mesh's own in slice mode, one atlas in scene mode."""
-        return (1.0, 1.0) if self._scene_mode else tuple(self._source.repeat)  # type: ignore
+        if self.scene_mode:
+            return 1.0, 1.0
+        u, v = self.source_mesh.repeat
+        return float(u), float(v)
 
     def shown_mesh(self) -> RMesh:
         """The geometry as displayed (in scene mode with ``v`` reversed, see ``flip_v``)."""
-        return flip_v(self._source) if self._scene_mode else self._source
+        return flip_v(self.source_mesh) if self.scene_mode else self.source_mesh
 
     def texture_coordinates(self) -> np.ndarray:
         """The shown mesh's texture coordinates, ``(P, 2)``."""
@@ -173,10 +157,10 @@ class Scene:
         unknown = [n for n in names if n not in self.methods]
         if unknown:
             raise ValueError(f"unknown methods {unknown}")
-        self._shown_methods = tuple(m for m in self.methods if m in names)
-        if self._layout not in ("compare", *self.shown):
-            self._layout = "compare"
-        self.set_layout(self._layout)
+        self.shown_methods = tuple(m for m in self.methods if m in names)
+        if self.layout not in ("compare", *self.shown):
+            self.layout = "compare"
+        self.set_layout(self.layout)
 
     def set_mesh(self, name: str, mesh: RMesh | None = None) -> None:
         """Show ``name`` (see :data:`MESHES`) in every viewport, keeping the textures.
@@ -184,8 +168,8 @@ class Scene:
         ``mesh`` gives the geometry of any other name (a loaded file, see
         :func:`~ttbtf_app.gui.renderer.load_mesh`).
         """
-        self._source = builtin_mesh(name) if mesh is None else mesh
-        self._mesh_name = name
+        self.source_mesh = builtin_mesh(name) if mesh is None else mesh
+        self.mesh_name = name
         self._rebuild()
         self._reset_camera()
         self.render()
@@ -193,25 +177,25 @@ class Scene:
     def set_scene_mode(self, on: bool) -> None:
         """Scene mode: the textures are atlases rendered per texel (:mod:`ttcore.render`), shown
         unlit on the mesh's own texture coordinates; otherwise slices tiled and lit by VTK."""
-        if bool(on) == self._scene_mode:
+        if bool(on) == self.scene_mode:
             return
-        self._scene_mode = bool(on)
+        self.scene_mode = bool(on)
         self._rebuild()
         self.render()
 
     def camera_state(self) -> RCamera:
         """The (linked) camera as plain numbers, with the aspect of a picture's viewport."""
         return self.renderer.camera(self.slots.index(
-            ORIGINAL if self._layout == "compare" else self._layout))
+            ORIGINAL if self.layout == "compare" else self.layout))
 
     def set_layout(self, layout: str) -> None:
         """``"compare"``: the grid; a slot name: that viewport alone."""
         if layout != "compare" and (layout not in self.slots or layout == INFO):
             raise ValueError(f"unknown layout {layout!r}")
-        self._layout = layout
+        self.layout = layout
         self._rects = dict.fromkeys(self.slots)
         if layout == "compare":
-            cols = 1 + len(self._shown_methods)
+            cols = 1 + len(self.shown_methods)
             for row, names in enumerate((self.shown[:cols], self.shown[cols:])):
                 for k, slot in enumerate(names):
                     self._rects[slot] = (k / cols, 0.5 - 0.5 * row, (k + 1) / cols,
@@ -263,7 +247,7 @@ class Scene:
 
     def set_stale(self, stale: bool) -> None:
         """Mark every picture as being replaced (a notice over it, dimmed), or not."""
-        self._stale = bool(stale)
+        self.stale = bool(stale)
         for k, slot in enumerate(self.slots):
             if slot != INFO:
                 self.renderer.set_overlay(k, STALE_TEXT if stale else None, self.font_size)
@@ -304,14 +288,14 @@ class Scene:
 
     def fit_camera(self) -> None:
         """Fit the mesh into its viewport (VTK accounts for narrow viewports), keeping the angle."""
-        self.renderer.fit(_DOLLY.get(self._mesh_name, 1.1))
+        self.renderer.fit(_DOLLY.get(self.mesh_name, 1.1))
 
     def close(self) -> None:
         self.renderer.close()
 
     # ---- internals -------------------------------------------------------------------
     def _lit(self) -> bool:
-        return not self._scene_mode and self._mesh_name != "plane"
+        return not self.scene_mode and self.mesh_name != "plane"
 
     def _rebuild(self) -> None:
         self.renderer.set_mesh(self.shown_mesh(), self.repeat)
@@ -324,5 +308,5 @@ class Scene:
                                self.colours[slot])
 
     def _reset_camera(self) -> None:
-        position, focal, up = _CAMERAS.get(self._mesh_name, _CAMERAS["sphere"])
-        self.renderer.set_camera(position, focal, up, _DOLLY.get(self._mesh_name, 1.1))
+        position, focal, up = _CAMERAS.get(self.mesh_name, _CAMERAS["sphere"])
+        self.renderer.set_camera(position, focal, up, _DOLLY.get(self.mesh_name, 1.1))

@@ -51,7 +51,7 @@ class Settings:
             value = self._q.value(key, default, type=type)
         except (TypeError, ValueError):
             return default
-        return default if value is None else value
+        return value if isinstance(value, type) else default
 
     def set(self, key: str, value: Any) -> None:
         self._q.setValue(key, value)

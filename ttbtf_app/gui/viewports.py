@@ -50,8 +50,9 @@ def live_interactors() -> list[Any]:
 def platform_pixels() -> int:
     """The platform's font size in pixels (the captions' size)."""
     app = QApplication.instance()
-    font = app.font() if app is not None else None  # type: ignore[union-attr]
-    return max(8, QFontInfo(font).pixelSize()) if font is not None else 12
+    if not isinstance(app, QApplication):
+        return 12
+    return max(8, QFontInfo(app.font()).pixelSize())
 
 
 def _group(*widgets: QWidget) -> QWidget:
