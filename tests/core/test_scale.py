@@ -204,6 +204,11 @@ def test_budget_too_small_is_refused_before_any_work(tmp_path, rng, monkeypatch)
     with pytest.raises(BudgetError, match=r"needs at least .* but the budget is 2 kiB") as exc:
         tt_svd_store(st, 0.05, memory=2048)
     assert exc.value.plan.peak > 2048 and exc.value.plan.passes == 3
+    # the cause alone in a headline, the numbers and the remedy as details (for a long message)
+    assert exc.value.headline.startswith("streamed TT-SVD of ")
+    assert exc.value.headline.endswith("but the budget is 2 kiB")
+    assert [d.split(":")[0] for d in exc.value.details[:1]] == ["largest part"]
+    assert "3 passes" in exc.value.details[1] and "raise --memory" in exc.value.details[2]
     with pytest.raises(BudgetError, match="needs at least"):
         tucker_store(st, ranks=4, memory=2048)
 

@@ -529,6 +529,19 @@ def test_refused_up_front_when_the_first_step_cannot_fit(monkeypatch):
         tt_svd(a, 0.1)
 
 
+@pytest.mark.parametrize("sweep", ["left", "right"])
+@pytest.mark.parametrize("gram_max", [None, 4])
+def test_a_small_job_fits_a_small_budget(rng, monkeypatch, sweep, gram_max):
+    """The memory plans count blocks of at most the matrix's size: a 40 kB input is not
+    refused under a 20 MiB limit (a fixed 3 x 2^23-element block floor, 96-192 MiB, did)."""
+    monkeypatch.setenv("TTBTF_MAX_BYTES", str(20 * 2**20))
+    if gram_max is not None:  # the randomized range finder's plan too
+        monkeypatch.setattr(trunc, "_GRAM_MAX", gram_max)
+    a = smooth_tensor(rng, (6, 7, 3, 9, 9)).astype(np.float32)
+    tt = tt_svd(a, 0.05, sweep=sweep)
+    assert rel_err(a, tt.full()) <= 0.05 * (1 + 1e-4)
+
+
 def test_randomized_path_refuses_growth_that_cannot_fit(rng, monkeypatch):
     monkeypatch.setattr(trunc, "_GRAM_MAX", 12)
     a = rng.standard_normal((40, 40, 40)).astype(np.float32)

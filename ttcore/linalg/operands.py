@@ -15,11 +15,17 @@ import numpy as np
 import scipy.linalg
 import scipy.linalg.blas as blas
 
-__all__ = ["BLOCK_ELEMS", "Matrix", "Rows", "Transposed", "compact_columns", "orthonormalize",
-           "symmetrize_upper", "syrk_add"]
+__all__ = ["BLOCK_ELEMS", "Matrix", "Rows", "Transposed", "block_elems", "compact_columns",
+           "orthonormalize", "symmetrize_upper", "syrk_add"]
 
 #: Elements of one converted input block (float32: 32 MiB).
 BLOCK_ELEMS = 1 << 23
+
+
+def block_elems(size: int) -> int:
+    """Elements of one converted block of a ``size``-element matrix, for memory plans: a
+    block never holds more than the whole matrix (so a small job plans small blocks)."""
+    return min(BLOCK_ELEMS, int(size))
 
 
 def _blockwise(blocks: Iterator[tuple[int, int, np.ndarray]], out: np.ndarray, x: np.ndarray,

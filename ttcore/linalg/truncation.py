@@ -321,7 +321,7 @@ def _left(mat: Matrix, norm2: float | None, rel: float, max_rank: int | None, dt
     itemsize = gdtype.itemsize
     # Gram (float64 accumulation when small), eigh copy + vectors + workspace, output <= M
     work = s * s * (8 + 4 * itemsize) + s * min(s, n if m <= n else m) * itemsize
-    work += 2 * operands.BLOCK_ELEMS * itemsize + min(s, max_rank or s) * max(m, n) \
+    work += 2 * operands.block_elems(m * n) * itemsize + min(s, max_rank or s) * max(m, n) \
         * dtype.itemsize
     check_memory(int(work), f"{label} (Gram {s} x {s})")
     wide = m <= n
@@ -405,7 +405,7 @@ def _right(op: Rows, norm2: float | None, rel: float, max_rank: int | None, dtyp
         return _right_by_left(op, norm2, rel, max_rank, dtype, gdtype, progress, label, last)
     itemsize = gdtype.itemsize
     acc = np.float64 if (s * s * 8 <= (64 << 20) or not keep_c) else gdtype
-    work = s * s * (8 + 4 * itemsize) + 2 * operands.BLOCK_ELEMS * itemsize
+    work = s * s * (8 + 4 * itemsize) + 2 * operands.block_elems(m * n) * itemsize
     if keep_c:
         work += m * min(s, max_rank or s) * (itemsize + dtype.itemsize)
     check_memory(int(work), f"{label} (Gram {s} x {s})")
@@ -556,7 +556,7 @@ def _rand(mat: Any, norm2: float | None, rel: float, max_rank: int | None,
         # Q and B at rank k + step, the new block's temporaries, the final SVD of B
         kk = k + step
         work = gdtype.itemsize * (kk * (m + n) * 2 + 4 * step * (m + n) + kk * kk
-                                  + 2 * operands.BLOCK_ELEMS)
+                                  + 2 * operands.block_elems(m * n))
         check_memory(int(work), f"{label} (randomized range finder, rank {kk})")
     if norm2 is None:
         norm2 = sum(sq_norm(blk) for _, _, blk in mat.col_blocks(gdtype))

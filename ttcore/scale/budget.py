@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import re
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -30,11 +31,18 @@ class BudgetError(InsufficientMemoryError):
     ----------
     plan
         The :class:`Plan` that did not fit.
+    headline
+        The cause in one line (what needs how much, the budget).
+    details
+        The numbers and the remedy, for the lines after it.
     """
 
-    def __init__(self, message: str, plan: Plan) -> None:
+    def __init__(self, message: str, plan: Plan, headline: str | None = None,
+                 details: Sequence[str] = ()) -> None:
         super().__init__(message)
         self.plan = plan
+        self.headline = message if headline is None else headline
+        self.details = list(details)
 
 
 def parse_size(text: str | int | float) -> int:
@@ -139,8 +147,11 @@ class Plan:
             return self
         worst = max(self.steps, key=lambda s: s[1]) if self.steps else ("the job", self.peak)
         need = max(self.peak, self.task_peak)
-        raise BudgetError(
-            f"{self.what} needs at least {format_bytes(need)} but the budget is "
-            f"{format_bytes(self.budget)} (largest part: {worst[0]}, {format_bytes(worst[1])}; "
-            f"{self.passes} passes, {format_bytes(self.bytes_read)} to read); raise --memory "
-            f"to {format_bytes(need * 1.05)} or more, or use smaller tiles or ranks", self)
+        head = (f"{self.what} needs at least {format_bytes(need)} but the budget is "
+                f"{format_bytes(self.budget)}")
+        parts = (f"largest part: {worst[0]}, {format_bytes(worst[1])}",
+                 f"{self.passes} passes, {format_bytes(self.bytes_read)} to read")
+        remedy = (f"raise --memory to {format_bytes(need * 1.05)} or more, or use smaller "
+                  "tiles or ranks")
+        raise BudgetError(f"{head} ({'; '.join(parts)}); {remedy}", self, head,
+                          (*parts, remedy))

@@ -178,7 +178,7 @@ def _tt_svd_left(view: np.ndarray, eps: float, max_rank: int | None, cdtype: np.
     first_cols = int(np.prod(dims[1:], dtype=np.int64))
     r1_max = min(first_rows, first_cols, max_rank or first_rows)
     check_memory(r1_max * first_cols * cdtype.itemsize
-                 + 3 * operands.BLOCK_ELEMS * cdtype.itemsize, what)
+                 + 3 * operands.block_elems(view.size) * cdtype.itemsize, what)
     report(progress, 0.0, "TT-SVD: starting")
     mat = Matrix(view if nd > 1 else view.reshape(dims[0], 1))
     norm2: float | None = None  # ||A||^2, measured during the first Gram pass
@@ -305,7 +305,8 @@ def _tt_svd_right(view: np.ndarray, eps: float, max_rank: int | None, cdtype: np
         r_max = min(rows, dims[-2] * dims[-1], max_rank or rows)
     else:
         rows, r_max = dims[0], min(dims[0], dims[1], max_rank or dims[0])
-    check_memory(rows * r_max * cdtype.itemsize + 3 * operands.BLOCK_ELEMS * 8, what)
+    check_memory(rows * r_max * cdtype.itemsize + 3 * operands.block_elems(view.size) * 8,
+                 what)
     report(progress, 0.0, "TT-SVD: starting (right to left)")
     n_steps = nd - 1
     cores: list[np.ndarray | None] = [None] * nd
