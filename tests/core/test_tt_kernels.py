@@ -152,6 +152,66 @@ def test_subspace_eigh_returns_float64_ritz_pairs_of_the_gram():
     np.testing.assert_allclose(got[:10], lam[:10], rtol=1e-4)
 
 
+def _tail_energy(gram: np.ndarray, vec: np.ndarray) -> float:
+    """Energy a rank-``r`` basis ``vec`` leaves outside: trace(G) - trace(V^T G V)."""
+    v = np.linalg.qr(vec)[0]
+    return float(np.trace(gram) - np.trace(v.T @ gram @ v))
+
+
+def test_refine_sharpens_float32_eigenvectors_on_the_float64_gram():
+    # perturbed eigenvectors (as a float32 eigh gives) leak energy into the tail; one power
+    # step and a float64 Rayleigh-Ritz bring the rank-20 tail back to the exact one
+    from ttcore.linalg import truncation as trunc
+
+    rng = np.random.default_rng(3)
+    s, r = 200, 20
+    q, _ = np.linalg.qr(rng.standard_normal((s, s)))
+    lam = 0.8 ** np.arange(s)
+    gram64 = (q * lam) @ q.T
+    rough = np.linalg.qr(q + 1e-3 * rng.standard_normal((s, s)))[0]
+    norm2, allowance = float(lam.sum()), float(lam[r:].sum()) * 1.0001
+    exact = float(lam[r:].sum())
+    assert _tail_energy(gram64, rough[:, :r]) > exact * (1 + 1e-3)  # the input is rough
+    got, vec, partial = trunc._refine(gram64, (lam.copy(), rough, False), norm2, allowance,
+                                      None)
+    assert vec.dtype == np.float64 and vec.shape[1] < s // 2 and not partial
+    assert _tail_energy(gram64, vec[:, :r]) <= exact * (1 + 1e-6)
+    assert (got <= lam[:got.size] * (1 + 1e-9)).all()  # Ritz values never exceed
+    same = (lam, rough, False)
+    assert trunc._refine(None, same, norm2, allowance, None) is same
+
+
+def test_float32_steps_reach_the_exact_error_at_their_ranks(monkeypatch):
+    # float32 eigenvectors forced rough (1e-3 noise, as a float32 eigh of a large Gram gives)
+    # and refined on the float64 Gram: the error at the ranks chosen is the exact float64
+    # truncations' to 1e-6 relative (unrefined: 3e-4 above it here)
+    from ttcore import tt_svd
+    from ttcore.linalg import truncation as trunc
+
+    real = trunc._eigh_desc
+
+    def rough(gram, *args, **kwargs):
+        lam, vec, partial = real(gram, *args, **kwargs)
+        if gram.dtype == np.float32:
+            noise = np.random.default_rng(5).standard_normal(vec.shape)
+            vec = np.linalg.qr(vec + 1e-3 * noise)[0]
+        return lam, vec, partial
+
+    monkeypatch.setattr(trunc, "_eigh_desc", rough)
+    rng = np.random.default_rng(4)
+    a = np.einsum("ia,ja,ka->ijk", *(rng.standard_normal((n, 12)) for n in (30, 40, 50)))
+    a += 0.05 * rng.standard_normal(a.shape)
+    tt = tt_svd(a, 0.1, sweep="left")
+    assert tt.methods[0].startswith("gram32")
+    r1, r2 = tt.ranks
+    m = a.reshape(30, -1)
+    u = np.linalg.svd(m, full_matrices=False)[0][:, :r1]
+    c = (u.T @ m).reshape(r1 * 40, 50)
+    sv = np.linalg.svd(c, compute_uv=False)
+    exact = np.sqrt((np.sum(m ** 2) - np.sum(c ** 2) + np.sum(sv[r2:] ** 2)) / np.sum(a ** 2))
+    assert tt.error <= exact * (1 + 1e-6)
+
+
 def test_the_right_sweep_reports_a_near_zero_error_exactly():
     # float32 Gram steps of the right sweep measure ||M - C V^T|| instead of the cancelling
     # ||M||^2 - ||C||^2 (which reported 2.5e-4 here for a true 1.3e-7)

@@ -223,6 +223,32 @@ def _eigh_desc(gram: np.ndarray, norm2: float, allowance: float, max_rank: int |
     return lam[::-1], vec[:, ::-1], False
 
 
+def _refine(gram64: np.ndarray | None, eig: tuple[np.ndarray, np.ndarray, bool], norm2: float,
+            allowance: float, max_rank: int | None) -> tuple[np.ndarray, np.ndarray, bool]:
+    """Float32 eigenpairs sharpened on the float64 Gram they came from (``None``: as they are).
+
+    One power step and a Rayleigh-Ritz in float64 on the leading ``r + max(16, r / 4)``
+    float32 eigenvectors (``r`` the rank they predict): ``2 s^2 k`` flops, against the
+    float32 eigenvectors' leak of energy into the tail - measured on the 64 x 64 corduroy
+    at eps 0.03, the TT error at fixed ranks was 2.3e-4 (relative) above the exact
+    truncations' with float32 eigenvectors, 3e-8 with float64 ones. The Ritz values never
+    exceed the true eigenvalues, so the predicted tail stays on the safe side.
+    """
+    lam, vec, partial = eig
+    if gram64 is None:
+        return eig
+    s = gram64.shape[0]
+    r, _ = _select_rank(lam, norm2, allowance, max_rank)
+    k = min(vec.shape[1], r + max(16, r // 4))
+    if 2 * k > s:  # most of the space: the float64 eigh itself costs about as much
+        lam64, vec64 = scipy.linalg.eigh(gram64, check_finite=False, driver="evd")
+        return lam64[::-1], vec64[:, ::-1], False
+    q = np.linalg.qr(gram64 @ vec[:, :k].astype(np.float64))[0]
+    t = q.T @ (gram64 @ q)
+    lam_k, w = scipy.linalg.eigh((t + t.T) * 0.5, check_finite=False)
+    return lam_k[::-1], q @ w[:, ::-1], partial
+
+
 # ---- the shared ladder ---------------------------------------------------------------------
 
 
@@ -329,9 +355,14 @@ def _left(mat: Matrix, norm2: float | None, rel: float, max_rank: int | None, dt
     gram, norm2 = _gram(mat.col_blocks(gdtype) if wide else mat.row_blocks(gdtype), s, acc,
                         not wide, n if wide else m, norm2, progress, label)
     allowance = rel * norm2
+    acc64 = gram if gram.dtype != gdtype else None
     gram = gram.astype(gdtype, copy=False)
     report(progress, 0.6, f"{label}: eigendecomposition ({s} x {s})")
-    eig = _eigh_desc(gram, norm2, allowance, max_rank)
+    eig = _refine(acc64, _eigh_desc(gram, norm2, allowance, max_rank), norm2, allowance,
+                  max_rank)
+    if acc64 is not None:  # the eigh may have overwritten the float32 Gram: complete from this
+        gram = acc64
+    del acc64
 
     def project(vec: np.ndarray, r: int) -> tuple[Any, np.ndarray]:
         # project in the Gram's precision; measure the energy of every row of C = U^T M
@@ -412,9 +443,14 @@ def _right(op: Rows, norm2: float | None, rel: float, max_rank: int | None, dtyp
     gram, norm2 = _gram(op.row_blocks(gdtype), s, acc, True, m, norm2, progress, label)
     allowance = rel * norm2
     gram64 = gram if not keep_c else None
+    acc64 = gram if gram.dtype != gdtype else None
     gram = gram.astype(gdtype, copy=False)
     report(progress, 0.6, f"{label}: eigendecomposition ({s} x {s})")
-    eig = _eigh_desc(gram if gram64 is None else gram.copy(), norm2, allowance, max_rank)
+    eig = _refine(acc64, _eigh_desc(gram if gram64 is None else gram.copy(), norm2, allowance,
+                                    max_rank), norm2, allowance, max_rank)
+    if acc64 is not None:  # the eigh may have overwritten the float32 Gram: complete from this
+        gram = acc64
+    del acc64
 
     def project(vec: np.ndarray, r: int) -> tuple[Any, np.ndarray]:
         v = orthonormalize(np.ascontiguousarray(vec[:, :r], dtype=np.float64))
