@@ -131,7 +131,7 @@ def test_table1_rows_from_is_checked_before_any_work(capsys, work, monkeypatch):
     rows.write_text(json.dumps({"results": [{"material": "ribbed_pullover", "shape": [8, 8, 3, 9, 9],
                                              "rows": [], "vs_tucker": {}}]}))
     worked = []
-    monkeypatch.setattr(cli, "open_input", lambda *a, **k: worked.append(1))
+    monkeypatch.setattr(cli.common, "open_input", lambda *a, **k: worked.append(1))
     out = work / "r2"
     refused(capsys, "bench", "table1", "--materials", "ribbed_pullover", "--rows-from", str(rows),
             "--out", str(out), match="measured at 8 x 8 x 3 x 9 x 9, this run is 256 x 256")

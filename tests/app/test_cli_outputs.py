@@ -83,7 +83,7 @@ def test_special_outputs_are_refused_before_any_work(capsys, work, tt_file, monk
     import ttbtf_app.cli as cli
 
     worked = []
-    monkeypatch.setattr(cli, "open_input", lambda *a, **k: worked.append(1))
+    monkeypatch.setattr(cli.common, "open_input", lambda *a, **k: worked.append(1))
     fifo = work / "pipe.ttbtf"
     os.mkfifo(fifo)
     dangling = work / "dangling.ttbtf"
@@ -106,7 +106,7 @@ def test_bad_output_names_exit_2_with_one_line(capsys, work, monkeypatch):
     import ttbtf_app.cli as cli
 
     worked = []
-    monkeypatch.setattr(cli, "open_input", lambda *a, **k: worked.append(1))
+    monkeypatch.setattr(cli.common, "open_input", lambda *a, **k: worked.append(1))
     one_line_2(capsys, "compress", *TINY, "-o", "", match="output name is empty")
     one_line_2(capsys, "compress", *TINY, "-o", str(work / ("n" * 300 + ".ttbtf")),
                match="bytes long")

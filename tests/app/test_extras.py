@@ -39,7 +39,7 @@ def test_table1_charts_without_matplotlib_are_refused_before_any_work(monkeypatc
     import ttbtf_app.cli as cli
 
     worked = []
-    monkeypatch.setattr(cli, "open_input", lambda *a, **k: worked.append(1))
+    monkeypatch.setattr(cli.common, "open_input", lambda *a, **k: worked.append(1))
     _hide(monkeypatch, "matplotlib")
     code = cli.main(["bench", "table1", *TINY, "--materials", "ribbed_pullover", "--out",
                      str(tmp_path / "r")])

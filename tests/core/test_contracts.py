@@ -116,8 +116,6 @@ MAX_FILE_LINES = 700
 MAX_FUNCTION_LINES = 100
 #: Product code held to the sizes.
 SIZED = ["ttcore", "ttbtf_app"]
-#: Files not yet split (each named, with the issue that splits it); functions in them too.
-UNSPLIT = {"ttbtf_app/cli.py"}     # over both limits; its split is the CLI owner's (#15)
 
 
 def _long_pieces(roots: list[str]) -> list[str]:
@@ -128,8 +126,6 @@ def _long_pieces(roots: list[str]) -> list[str]:
         for path in sorted((ROOT / root).rglob("*.py")):
             src = path.read_text(encoding="utf-8")
             rel = path.relative_to(ROOT)
-            if rel.as_posix() in UNSPLIT:
-                continue
             if src.count("\n") > MAX_FILE_LINES:
                 out.append(f"{rel}: {src.count(chr(10))} lines")
             for node in ast.walk(ast.parse(src)):

@@ -62,9 +62,9 @@ def test_unknown_suffix_is_refused_and_leaves_nothing(tmp_path, slice_srgb):
 
 
 def test_the_cli_and_the_app_write_with_this_function():
-    import ttbtf_app.cli as cli
+    from ttbtf_app.cli import coding
 
-    assert cli.write_image is images.write_image
+    assert coding.write_image is images.write_image
     pytest.importorskip("qtpy")
     from ttbtf_app.gui import exports
 

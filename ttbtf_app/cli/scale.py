@@ -9,13 +9,20 @@
 from __future__ import annotations
 
 import argparse
-import logging
 import sys
 import time
 from pathlib import Path
 from typing import Any
 
-log = logging.getLogger("ttbtf")
+from . import common
+from .common import UsageError
+
+#: ``ttbtf batch --help``'s description.
+BATCH_HELP = """\
+Compress every INPUT with every --method and --eps (or --ranks) as independent jobs, in this
+process or on a dask cluster (--workers, --scheduler). Outputs DIR/<input>-<method>-<eps>.ttbtf
+are written atomically; a finished output is skipped when the batch runs again, so an
+interrupted batch resumes. A summary table is written as DIR/summary.json and DIR/summary.csv."""
 
 
 def add_scale_options(p: argparse.ArgumentParser) -> None:
@@ -69,7 +76,6 @@ def can_stream(args: argparse.Namespace, btf: Any) -> bool:
 
 
 def _engine(args: argparse.Namespace, budget: int | None) -> Any:
-    from ttbtf_app.cli import UsageError
     from ttcore.scale import make_engine
 
     if args.workers is not None and args.workers < 1:
@@ -84,7 +90,6 @@ def _engine(args: argparse.Namespace, budget: int | None) -> Any:
 
 
 def _budget(args: argparse.Namespace) -> int | None:
-    from ttbtf_app.cli import UsageError
     from ttcore.scale import parse_size
 
     if args.memory is None:
@@ -97,21 +102,20 @@ def _budget(args: argparse.Namespace) -> int | None:
 
 def _store_for(args: argparse.Namespace, progress: Any, btf: Any = None) -> Any:
     """The input as a store: itself, or one made once in the cache from any BTF source."""
-    from ttbtf_app import cli
     from ttcore.btf import zarrstore
 
     spec = args.input
     if spec and zarrstore.is_store(spec):
         cut = [getattr(args, k, None) for k in ("crop", "views", "lights")]
         if any(c is not None for c in cut) or getattr(args, "step", 1) != 1:
-            raise cli.UsageError("a .zarr store is compressed whole; --crop, --step, --views "
+            raise UsageError("a .zarr store is compressed whole; --crop, --step, --views "
                                  "and --lights need an in-memory input")
         return zarrstore.open_store(spec)
     if btf is None:
-        btf = cli.open_input(args, cli.scaled(progress, 0.0, 0.5))
+        btf = common.open_input(args, common.scaled(progress, 0.0, 0.5))
     params = {k: getattr(args, k, None) for k in ("size", "crop", "step", "views", "lights")}
     source = spec if spec and Path(spec).exists() else None
-    return zarrstore.cached_store(btf, source, params, cli.scaled(progress, 0.5, 1.0))
+    return zarrstore.cached_store(btf, source, params, common.scaled(progress, 0.5, 1.0))
 
 
 def cmd_compress_store(args: argparse.Namespace, btf: Any = None, reason: str = "") -> int:
@@ -120,31 +124,30 @@ def cmd_compress_store(args: argparse.Namespace, btf: Any = None, reason: str = 
     ``btf``: the input already opened (an in-core compression that did not fit in memory,
     ``reason`` says why); it is converted to a store in the cache and streamed.
     """
-    from ttbtf_app import cli
     from ttcore import format as fmt
     from ttcore.methods import DEFAULT_EPS
     from ttcore.scale import BudgetError, plan_tt, plan_tucker
     from ttcore.scale.codec import STREAMED_METHODS, compress_store
 
     if args.output is None:
-        raise cli.UsageError("compress needs -o OUT.ttbtf")
+        raise UsageError("compress needs -o OUT.ttbtf")
     out = Path(args.output)
     if not out.parent.is_dir():
-        raise cli.UsageError(f"output folder {out.parent} does not exist")
+        raise UsageError(f"output folder {out.parent} does not exist")
     if args.method not in STREAMED_METHODS:
-        raise cli.UsageError(f"--method {args.method} has no streamed version (a .zarr input "
+        raise UsageError(f"--method {args.method} has no streamed version (a .zarr input "
                              f"or --memory/--workers/--scheduler); use "
                              f"{' or '.join(STREAMED_METHODS)}")
     if args.order == "auto":
-        raise cli.UsageError("--order auto is not available streamed; give the order")
-    eps, ranks = cli._eps_ranks(args)
+        raise UsageError("--order auto is not available streamed; give the order")
+    eps, ranks = common._eps_ranks(args)
     budget = _budget(args)
     t0 = time.perf_counter()
     if reason and not args.json:
         sys.stderr.write(f"ttbtf: {reason.split(';')[0]}: compressing streamed from a chunked "
                          "store in the cache instead\n")
-    with cli._progress(args) as bar:
-        store = _store_for(args, cli.scaled(bar, 0.0, 0.05), btf)
+    with common._progress(args) as bar:
+        store = _store_for(args, common.scaled(bar, 0.0, 0.05), btf)
         engine = _engine(args, budget)
         try:
             from ttcore.codec import parse_order
@@ -162,21 +165,21 @@ def cmd_compress_store(args: argparse.Namespace, btf: Any = None, reason: str = 
                         memory=budget, local_tasks=local)
                 plan.check()
             except BudgetError as exc:
-                raise cli.UsageError(str(exc)) from None
+                raise UsageError(str(exc)) from None
             if not args.json:
                 sys.stderr.write(f"ttbtf: plan: {plan.describe()} ({engine.describe()})\n")
             try:
                 c = compress_store(store, args.method, eps, ranks, order, args.storage,
-                                   cli.scaled(bar, 0.05, 0.98), memory=budget, engine=engine)
+                                   common.scaled(bar, 0.05, 0.98), memory=budget, engine=engine)
             except BudgetError as exc:  # the HOOI part of an eps Tucker, before its passes
-                raise cli.UsageError(str(exc)) from None
+                raise UsageError(str(exc)) from None
         finally:
             engine.close()
         fmt.save(out, c, progress=bar)
     obj = c.summary()
     obj.update(output=str(out), file_bytes=out.stat().st_size, plan=plan.to_dict(),
                store=str(store.path), seconds=time.perf_counter() - t0)
-    cli._emit(args, obj, lambda: cli._describe(c, {"wrote": f"{out} ({obj['file_bytes']:,} "
+    common._emit(args, obj, lambda: common._describe(c, {"wrote": f"{out} ({obj['file_bytes']:,} "
                                                              "bytes)"}))
     return 0
 
@@ -186,12 +189,7 @@ def add_batch(sub: Any, common: argparse.ArgumentParser) -> None:
     from ttcore import methods
 
     p = sub.add_parser("batch", parents=[common], help="compress many BTFs or settings",
-                       description="Compress every INPUT with every --method and --eps (or "
-                       "--ranks) as independent jobs, in this process or on a dask cluster "
-                       "(--workers, --scheduler). Outputs DIR/<input>-<method>-<eps>.ttbtf are "
-                       "written atomically; a finished output is skipped when the batch runs "
-                       "again, so an interrupted batch resumes. A summary table is written as "
-                       "DIR/summary.json and DIR/summary.csv.")
+                       description=BATCH_HELP)
     p.add_argument("inputs", nargs="+", metavar="INPUT",
                    help="BTF files or folders, .zarr stores, or built-in material names")
     p.add_argument("-o", "--output", required=True, metavar="DIR", help="output folder")
@@ -209,7 +207,6 @@ def add_batch(sub: Any, common: argparse.ArgumentParser) -> None:
 
 
 def _floats(text: str | None, what: str) -> list[float | None]:
-    from ttbtf_app.cli import UsageError
 
     if text is None:
         return [None]
@@ -221,38 +218,37 @@ def _floats(text: str | None, what: str) -> list[float | None]:
 
 def cmd_batch(args: argparse.Namespace) -> int:
     """``ttbtf batch``: the grid of jobs, resumable, with a summary table."""
-    from ttbtf_app import cli
     from ttcore import methods
     from ttcore.scale.batch import make_jobs, run_batch, write_summary
 
     out = Path(args.output)
     if out.exists() and not out.is_dir():
-        raise cli.UsageError(f"-o {out} exists and is not a folder")
+        raise UsageError(f"-o {out} exists and is not a folder")
     names = [m.strip() for m in args.method.split(",") if m.strip()]
     for m in names:
         if m not in methods.names():
-            raise cli.UsageError(f"unknown method {m!r}; the methods are "
+            raise UsageError(f"unknown method {m!r}; the methods are "
                                  f"{', '.join(methods.names())}")
     if args.eps is not None and args.ranks is not None:
-        raise cli.UsageError("give --eps or --ranks, not both")
+        raise UsageError("give --eps or --ranks, not both")
     eps = _floats(args.eps, "--eps")
     ranks: list[Any] = [None]
     if args.ranks is not None:
-        r = cli._ints(args.ranks, "--ranks")
+        r = common._ints(args.ranks, "--ranks")
         ranks = [r[0] if len(r) == 1 else r]
     for spec in args.inputs:
-        cli.check_input(spec)
+        common.check_input(spec)
     budget = _budget(args)
     try:
         jobs = make_jobs(args.inputs, out, names, eps, ranks, size=args.size, order=args.order,
                          storage=args.storage, memory=budget)
     except ValueError as exc:
-        raise cli.UsageError(str(exc)) from None
+        raise UsageError(str(exc)) from None
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     engine = _engine(args, budget)
     try:
-        with cli._progress(args) as bar:
+        with common._progress(args) as bar:
             rows = run_batch(jobs, engine, bar)
     finally:
         engine.close()
@@ -280,50 +276,5 @@ def cmd_batch(args: argparse.Namespace) -> int:
                      f"summary: {jpath}, {cpath}")
         return "\n".join(lines)
 
-    cli._emit(args, obj, text)
+    common._emit(args, obj, text)
     return 1 if counts["failed"] else 0
-
-
-def add_convert_zarr(sub: Any, common: argparse.ArgumentParser, add_input: Any,
-                     epilog: str) -> None:
-    """``convert INPUT -o OUT.zarr``, unless a ``convert`` command exists already (the one
-    that picks any writer of :data:`ttcore.btf.io.SUFFIX_WRITERS` by suffix)."""
-    if "convert" in sub.choices:
-        return
-    p = sub.add_parser("convert", parents=[common], help="write a BTF in another file format",
-                       description="Write INPUT (any BTF source) as OUT; the suffix picks the "
-                       "format. .zarr: a chunked store (zarr v3, chunks of --tile x --tile "
-                       "texels with all colours and directions, the metadata in its "
-                       "attributes), written tile by tile; the input for streamed "
-                       "compression.", epilog=epilog)
-    add_input(p)
-    p.add_argument("-o", "--output", required=True, metavar="OUT.zarr", help="output")
-    p.add_argument("--tile", type=int, metavar="N", help="texels a side of a chunk (default "
-                   "16)")
-    p.set_defaults(func=cmd_convert)
-
-
-def cmd_convert(args: argparse.Namespace) -> int:
-    """``ttbtf convert INPUT -o OUT.zarr``."""
-    from ttbtf_app import cli
-    from ttcore.btf import io
-
-    out = Path(args.output)
-    if not out.parent.is_dir():
-        raise cli.UsageError(f"output folder {out.parent} does not exist")
-    if out.suffix.lower() not in io.SUFFIX_WRITERS:
-        raise cli.UsageError(f"cannot write {out.name!r}: the output suffix picks the format, "
-                             f"known: {', '.join(sorted(io.SUFFIX_WRITERS))}")
-    if args.tile is not None and args.tile < 1:
-        raise cli.UsageError(f"--tile must be >= 1, got {args.tile}")
-    t0 = time.perf_counter()
-    with cli._progress(args) as bar:
-        btf = cli.open_input(args, cli.scaled(bar, 0.0, 0.1))
-        facts = io.save(btf, out, progress=cli.scaled(bar, 0.1, 1.0),
-                        **({} if args.tile is None else {"tile": args.tile}))
-    obj = {"output": str(out), "input": btf.name, "shape": list(btf.shape),
-           "seconds": time.perf_counter() - t0, **(facts or {})}
-    cli._emit(args, obj, lambda: f"wrote {out}: {btf.name} {cli._shape(btf.shape)}, "
-                                 f"{obj.get('file_bytes', 0):,} bytes on disk "
-                                 f"({obj.get('tiles', '?')} tiles)")
-    return 0

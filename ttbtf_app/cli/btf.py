@@ -15,6 +15,9 @@ from typing import Any
 
 import numpy as np
 
+from . import common
+from .common import UsageError
+
 #: Suffixes ``info`` and ``decode`` treat as whole-BTF files rather than .ttbtf results.
 BTF_SUFFIXES = (".btf",)
 
@@ -122,36 +125,35 @@ def add_convert(sub: Any, common: argparse.ArgumentParser, add_input: Any,
 
 
 def cmd_convert(args: argparse.Namespace) -> int:
-    from ttbtf_app import cli
     from ttcore.btf import io
 
     out = Path(args.output)
     if out.suffix.lower() not in io.SUFFIX_WRITERS:
-        raise cli.UsageError(f"cannot write {out.name!r}: the output suffix picks the format, "
+        raise UsageError(f"cannot write {out.name!r}: the output suffix picks the format, "
                              f"known: {', '.join(sorted(io.SUFFIX_WRITERS))}")
     for flag in ("components", "tile"):
         if getattr(args, flag) is not None and getattr(args, flag) < 1:
-            raise cli.UsageError(f"--{flag} must be >= 1, got {getattr(args, flag)}")
+            raise UsageError(f"--{flag} must be >= 1, got {getattr(args, flag)}")
     takes = CONVERT_OPTIONS.get(out.suffix.lower(), ())
     given = [k for opts in CONVERT_OPTIONS.values() for k in opts
              if getattr(args, k) is not None]
     stray = ", ".join("--" + k.replace("_", "-") for k in given if k not in takes)
     if stray:
-        raise cli.UsageError(f"{stray} does not apply to a {out.suffix.lower()} output")
+        raise UsageError(f"{stray} does not apply to a {out.suffix.lower()} output")
     options = {k: getattr(args, k) for k in takes if getattr(args, k) is not None}
     # before any work: writable, and not one of the inputs (a .btf input is memory-mapped)
-    cli._output(args.output, cli._inputs(args.input),
+    common._output(args.output, common._inputs(args.input),
                 kind="folder" if out.suffix.lower() == ".zarr" else "file")
     t0 = time.perf_counter()
-    with cli._progress(args) as bar:
-        btf = cli.open_input(args, cli.scaled(bar, 0.0, 0.1))
-        facts = io.save(btf, out, progress=cli.scaled(bar, 0.1, 1.0), **options)
+    with common._progress(args) as bar:
+        btf = common.open_input(args, common.scaled(bar, 0.0, 0.1))
+        facts = io.save(btf, out, progress=common.scaled(bar, 0.1, 1.0), **options)
     obj = {"output": str(out), "input": btf.name, "shape": list(btf.shape),
            "seconds": time.perf_counter() - t0, **(facts or {})}
     err = obj.get("truncation_error")
     tail = "" if not err else f", truncation error {max(err):.4g} (worst channel)"
     if "tiles" in obj:
         tail += f" ({obj['tiles']} tiles)"
-    cli._emit(args, obj, lambda: f"wrote {out}: {btf.name} {cli._shape(btf.shape)}, "
+    common._emit(args, obj, lambda: f"wrote {out}: {btf.name} {common._shape(btf.shape)}, "
                                  f"{obj.get('file_bytes', out.stat().st_size):,} bytes{tail}")
     return 0
