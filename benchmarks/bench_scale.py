@@ -31,7 +31,8 @@ Usage (``big`` writes about 11 GB of raw values; check ``df`` first)::
     flock /work/heavy.lock .venv/bin/python benchmarks/bench_scale.py batch --dir DIR
     flock /work/heavy.lock .venv/bin/python benchmarks/bench_scale.py model --dir DIR
 
-``quarter --only-store`` and ``model --only-store`` write the stores and stop, so that
+``quarter --only-store``, ``model --only-store`` and ``batch --only-store`` (the six
+materials into the cache) write the inputs and stop, so that
 generating and timing can be jobs of their own; ``model --tiles 8`` measures only some
 points (the others are kept in ``DIR/model-points.json`` and not measured again).
 
@@ -252,46 +253,83 @@ def compare(rows: list[dict[str, Any]], budget: int, tol: float = 1e-6) -> dict[
 
 
 def part_batch(args: argparse.Namespace) -> dict[str, Any]:
+    """``ttbtf batch --workers 2`` against the same jobs one after another in one process,
+    once with the machine's BLAS threads and once with BLAS held to one thread (on a loaded
+    machine OpenBLAS's own threads wait for each other, which alone can decide the ratio)."""
     import ttcore.btf as tb
+    from ttcore.btf.synthetic import GENERATOR_VERSION
 
     names = tb.materials()
     t0 = time.perf_counter()
-    for n in names:  # generated once into the cache, so neither contender pays for it
+    for n in names:  # generated once into the cache, so no contender pays for it
         tb.synthetic(n, size=args.batch_size)
     t_gen = time.perf_counter() - t0
-    out = Path(args.dir) / "batch"
-    seq_out = Path(args.dir) / "batch-sequential"
-    for d in (out, seq_out):
-        if d.exists():
-            for f in d.iterdir():
-                f.unlink()
-    seq = _measured([sys.executable, str(Path(__file__)), "sequential", "--out", str(seq_out),
-                     "--batch-size", str(args.batch_size)], args.timeout)
-    dist = _measured([sys.executable, "-m", "ttbtf_app", "batch", *names, "--size",
-                      str(args.batch_size), "-o", str(out), "--eps", "0.05", "--workers", "2",
-                      "--json", "-q"], args.timeout)
-    obj = json.loads(dist["stdout"]) if dist["rc"] == 0 else {"stderr": dist["stderr"]}
-    seq_obj = json.loads(seq["stdout"].strip().splitlines()[-1]) if seq["rc"] == 0 else {
-        "stderr": seq["stderr"]}
-    return {"materials": names, "size": args.batch_size, "t_generate_s": t_gen,
-            "sequential_wall_s": seq["wall_s"], "batch_workers2_wall_s": dist["wall_s"],
-            "ratio_sequential_over_batch": seq["wall_s"] / dist["wall_s"],
-            "sequential_jobs_s": seq_obj.get("jobs_s"), "batch_rows": [
-                {k: r.get(k) for k in ("input", "status", "result_ranks", "relative_error",
-                                       "seconds")} for r in obj.get("jobs", [])],
-            "batch_engine": obj.get("engine")}
+    head = {"materials": names, "size": args.batch_size, "generator_version": GENERATOR_VERSION,
+            "cache": os.environ.get("TTBTF_CACHE_DIR"), "t_generate_s": t_gen}
+    if args.only_store:
+        return head
+    runs: dict[str, dict[str, Any]] = {}
+    for label, blas in (("sequential", "default"), ("sequential_blas1", "1")):
+        d = Path(args.dir) / f"batch-{label}"
+        _empty(d)
+        res = _measured([sys.executable, str(Path(__file__)), "sequential", "--out", str(d),
+                         "--batch-size", str(args.batch_size), "--blas", blas], args.timeout)
+        obj = json.loads(res["stdout"].strip().splitlines()[-1]) if res["rc"] == 0 else {
+            "stderr": res["stderr"]}
+        runs[label] = {"wall_s": res["wall_s"], "peak_rss_bytes": res["peak_rss_bytes"], **obj}
+    d = Path(args.dir) / "batch"
+    _empty(d)
+    res = _measured([sys.executable, "-m", "ttbtf_app", "batch", *names, "--size",
+                     str(args.batch_size), "-o", str(d), "--eps", "0.05", "--workers", "2",
+                     "--json", "-q"], args.timeout)
+    obj = json.loads(res["stdout"]) if res["rc"] == 0 else {"stderr": res["stderr"]}
+    runs["batch_workers2"] = {"wall_s": res["wall_s"], "peak_rss_bytes": res["peak_rss_bytes"],
+                              "engine": obj.get("engine"), "rows": [_job_row(r) for r in
+                                                                    obj.get("jobs", [])]}
+    rows = {k: v.get("rows", []) for k, v in runs.items()}
+    same = all(len(r) == len(names) and all(x["status"] == "done" for x in r)
+               for r in rows.values()) and all(
+        [x["result_ranks"] for x in r] == [x["result_ranks"] for x in rows["sequential"]]
+        for r in rows.values())
+    diff = max((abs(a["relative_error"] - b["relative_error"]) for r in rows.values()
+                for a, b in zip(r, rows["sequential"], strict=False)), default=math.inf)
+    bw = runs["batch_workers2"]["wall_s"]
+    return {**head, "runs": runs, "same_ranks": same, "max_error_difference": diff,
+            "ratio_sequential_over_batch": runs["sequential"]["wall_s"] / bw,
+            "ratio_sequential_blas1_over_batch": runs["sequential_blas1"]["wall_s"] / bw}
 
 
-def sequential(out: str, size: int) -> dict[str, Any]:
-    """The six jobs one after another in this process (no dask)."""
+def _empty(d: Path) -> None:
+    if d.exists():
+        for f in d.iterdir():
+            f.unlink()
+
+
+def _job_row(r: dict[str, Any]) -> dict[str, Any]:
+    return {k: r.get(k) for k in ("input", "status", "result_ranks", "relative_error",
+                                  "seconds")}
+
+
+def sequential(out: str, size: int, blas: str) -> dict[str, Any]:
+    """The six jobs one after another in this process (no dask); ``blas`` ``"1"`` holds
+    BLAS to one thread."""
+    import contextlib
+
     import ttcore.btf as tb
     from ttcore.scale import LocalEngine
     from ttcore.scale.batch import make_jobs, run_batch
 
     jobs = make_jobs(tb.materials(), out, ["tt"], [0.05], size=size)
+    if blas == "1":
+        from threadpoolctl import threadpool_limits
+        ctx: Any = threadpool_limits(1, user_api="blas")
+    else:
+        ctx = contextlib.nullcontext()
     t0 = time.perf_counter()
-    rows = run_batch(jobs, LocalEngine(1))
-    return {"jobs_s": time.perf_counter() - t0, "done": sum(r["status"] == "done" for r in rows)}
+    with ctx:
+        rows = run_batch(jobs, LocalEngine(1))
+    return {"jobs_s": time.perf_counter() - t0, "blas": blas,
+            "rows": [_job_row(r) for r in rows]}
 
 
 def timing(store: str, engine: str, workers: int) -> dict[str, Any]:
@@ -420,8 +458,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--model-size", type=int, default=96, help="texels a side, model part")
     p.add_argument("--tiles", default="8,16,32", help="tile sizes of the model part")
     p.add_argument("--only-store", action="store_true",
-                   help="quarter/model: write the part's stores and stop (a job of its own)")
+                   help="quarter/model/batch: write the part's inputs and stop (a job of its own)")
     p.add_argument("--workers", type=int, default=1)
+    p.add_argument("--blas", default="default", choices=("default", "1"),
+                   help="sequential: BLAS threads")
     p.add_argument("--timeout", type=float, default=7200)
     p.add_argument("--name"), p.add_argument("--store"), p.add_argument("--out")
     args = p.parse_args(argv)
@@ -432,7 +472,7 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps(timing(args.store, args.name, args.workers)))
         return 0
     if args.part == "sequential":
-        print(json.dumps(sequential(args.out, args.batch_size)))
+        print(json.dumps(sequential(args.out, args.batch_size, args.blas)))
         return 0
     Path(args.dir).mkdir(parents=True, exist_ok=True)
     load = os.getloadavg()
