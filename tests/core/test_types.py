@@ -1,11 +1,12 @@
 """mypy over ttcore and ttbtf_app with the configuration in pyproject.toml ([tool.mypy]).
 
-``py.typed`` is shipped, so the annotations are a promise to users' type checkers. The
-modules still listed under ``ignore_errors`` in pyproject.toml are the known debt.
+``py.typed`` is shipped, so the annotations are a promise to users' type checkers: every
+module is checked (no ``ignore_errors`` override) and every ``# type: ignore`` names its code.
 """
 
 from __future__ import annotations
 
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -36,3 +37,16 @@ def test_the_check_sees_a_type_error(mypy_available, tmp_path):
                    "n: int = check_storage('float16')\n", encoding="utf-8")
     r = _mypy(str(bad))
     assert r.returncode == 1 and "Incompatible types in assignment" in r.stdout, r.stdout
+
+
+def test_no_module_is_excused_and_every_ignore_is_targeted():
+    tomllib = pytest.importorskip("tomllib")
+    cfg = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))
+    excused = [o["module"] for o in cfg["tool"]["mypy"].get("overrides", [])
+               if o.get("ignore_errors")]
+    assert not excused, f"modules not type-checked: {excused}"
+    blanket = [f"{p.relative_to(ROOT)}:{n}" for pkg in ("ttcore", "ttbtf_app")
+               for p in sorted((ROOT / pkg).rglob("*.py"))
+               for n, line in enumerate(p.read_text(encoding="utf-8").splitlines(), 1)
+               if re.search(r"#\s*type:\s*ignore(?!\[)", line)]
+    assert not blanket, f"'# type: ignore' without an error code: {blanket}"

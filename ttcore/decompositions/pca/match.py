@@ -83,8 +83,9 @@ def match_pca(array: np.ndarray, *, order: tuple[int, ...], target_error: float,
         mid = (lo + hi) // 2
         lo, hi = (lo, mid) if accurate(mid) else (mid, hi)
     stats = {"errors_measured": len(measured), "pca1_meets_target": accurate(hi)}
-    return tuple(Matched(dec.truncated(k), t_svd, errors(k), {"components": k},  # type: ignore
-                         dict(stats)) for k in (hi, k2))
+    first, second = (Matched(dec.truncated(k), t_svd, errors(k), {"components": k},
+                             dict(stats)) for k in (hi, k2))
+    return first, second
 
 
 def sweep_pca(array: np.ndarray, *, points: Sequence[float], progress: ProgressCallback | None
