@@ -52,24 +52,19 @@ def wants_streaming(args: argparse.Namespace) -> bool:
 def can_stream(args: argparse.Namespace, btf: Any) -> bool:
     """Whether an in-memory input that does not fit can be compressed streamed instead: the
     extra is installed, the method and order allow it and the plan fits the budget."""
+    from ttcore import methods
     from ttcore.btf.zarrstore import Layout
     from ttcore.codec import parse_order
-    from ttcore.methods import DEFAULT_EPS
-    from ttcore.scale import available, plan_tt, plan_tucker
-    from ttcore.scale.codec import STREAMED_METHODS
+    from ttcore.scale import available
 
-    if not available("zarr") or args.method not in STREAMED_METHODS or args.order == "auto":
+    how = methods.streamed(args.method)
+    if not available("zarr") or how is None or args.order == "auto":
         return False
     try:
         budget = _budget(args)
         order = parse_order(args.order)
         assert order != "auto"  # refused above
-        eps, ranks = args.eps, None
-        if args.method == "tt":
-            plan = plan_tt(Layout.of(btf), eps if eps is not None else DEFAULT_EPS, order,
-                           memory=budget)
-        else:
-            plan = plan_tucker(Layout.of(btf), ranks, memory=budget)
+        plan = how.plan(Layout.of(btf), eps=args.eps, ranks=None, order=order, memory=budget)
     except ValueError:
         return False
     return plan.fits
@@ -125,19 +120,20 @@ def cmd_compress_store(args: argparse.Namespace, btf: Any = None, reason: str = 
     ``reason`` says why); it is converted to a store in the cache and streamed.
     """
     from ttcore import format as fmt
-    from ttcore.methods import DEFAULT_EPS
-    from ttcore.scale import BudgetError, plan_tt, plan_tucker
-    from ttcore.scale.codec import STREAMED_METHODS, compress_store
+    from ttcore import methods
+    from ttcore.scale import BudgetError
+    from ttcore.scale.codec import compress_store
 
     if args.output is None:
         raise UsageError("compress needs -o OUT.ttbtf")
     out = Path(args.output)
     if not out.parent.is_dir():
         raise UsageError(f"output folder {out.parent} does not exist")
-    if args.method not in STREAMED_METHODS:
+    how = methods.streamed(args.method)
+    if how is None:
         raise UsageError(f"--method {args.method} has no streamed version (a .zarr input "
-                             f"or --memory/--workers/--scheduler); use "
-                             f"{' or '.join(STREAMED_METHODS)}")
+                         f"or --memory/--workers/--scheduler); use "
+                         f"{' or '.join(methods.streamed_names())}")
     if args.order == "auto":
         raise UsageError("--order auto is not available streamed; give the order")
     eps, ranks = common._eps_ranks(args)
@@ -156,13 +152,8 @@ def cmd_compress_store(args: argparse.Namespace, btf: Any = None, reason: str = 
             assert order != "auto"  # refused above (UsageError)
             local = 0 if engine.distributed else engine.workers
             try:
-                if args.method == "tt":
-                    plan = plan_tt(store, eps if eps is not None else DEFAULT_EPS, order,
-                                   ranks, budget, local)
-                else:
-                    plan = plan_tucker(store, None if ranks is None else list(
-                        ranks if isinstance(ranks, (list, tuple)) else [ranks] * 5),
-                        memory=budget, local_tasks=local)
+                plan = how.plan(store, eps=eps, ranks=ranks, order=order, memory=budget,
+                                local_tasks=local)
                 plan.check()
             except BudgetError as exc:
                 raise UsageError(str(exc)) from None
@@ -193,8 +184,10 @@ def add_batch(sub: Any, common: argparse.ArgumentParser) -> None:
     p.add_argument("inputs", nargs="+", metavar="INPUT",
                    help="BTF files or folders, .zarr stores, or built-in material names")
     p.add_argument("-o", "--output", required=True, metavar="DIR", help="output folder")
-    p.add_argument("--method", default="tt", metavar="M[,M]",
-                   help=f"methods, comma-separated ({', '.join(methods.names())}; default tt)")
+    first = methods.default().name
+    p.add_argument("--method", default=first, metavar="M[,M]",
+                   help=f"methods, comma-separated ({', '.join(methods.names())}; default "
+                   f"{first})")
     p.add_argument("--eps", metavar="E[,E]", help="tolerances, comma-separated "
                    f"(default {methods.DEFAULT_EPS:g})")
     p.add_argument("--ranks", metavar="R,...", help="ranks instead of --eps (one setting)")
