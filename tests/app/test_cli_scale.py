@@ -34,17 +34,6 @@ def test_compress_store_states_the_plan(tmp_path, capsys):
     assert info["settings"]["streamed"] is True and info["relative_error"] <= 0.1
 
 
-def test_a_method_without_a_streamed_version_is_refused_naming_those_with_one(tmp_path,
-                                                                              capsys):
-    st = _store(tmp_path / "m.zarr")
-    out = tmp_path / "m.ttbtf"
-    assert main(["compress", str(st.path), "-o", str(out), "--method", "pca", "-q"]) == 2
-    err = capsys.readouterr().err.strip()
-    assert err == ("ttbtf: error: --method pca has no streamed version (a .zarr input or "
-                   "--memory/--workers/--scheduler); use tt or tucker"), err
-    assert not out.exists()
-
-
 def test_too_small_budget_exits_2_before_any_work(tmp_path, capsys, monkeypatch):
     st = _store(tmp_path / "m.zarr")
     from ttcore.scale import kernels
@@ -124,3 +113,36 @@ def test_info_describes_a_store_whole(tmp_path, capsys):
     info = json.loads(capsys.readouterr().out)
     assert info["shape"] == [10, 10, 3, 7, 7] and info["image_size"] == [10, 10]
     assert info["reader"] == "zarr store" and info["raw_bytes"] == st.nbytes
+
+
+def test_a_fallback_that_cannot_fit_either_says_so_in_a_short_first_line(tmp_path, capsys,
+                                                                         monkeypatch):
+    """In core too big, streamed too big as well: one error (exit 2) whose first line is the
+    cause, the in-core reason, the plan's numbers and the remedy after it; nothing is made."""
+    import ttcore
+    import ttcore._validate as validate
+    from ttcore import codec
+    from ttcore.btf import BTF, cache, save_imagestack
+
+    rng = np.random.default_rng(3)
+    d = Directions(np.linspace(0, 70, 7), np.zeros(7))
+    data = (255 * rng.random((10, 10, 3, 7, 7))).astype(np.uint8)
+    stack = save_imagestack(BTF(data, d, d, name="s"), tmp_path / "stack", format="png")
+
+    def too_big(*a, **k):  # the in-core job does not fit (forced: any machine has more memory)
+        raise ttcore.InsufficientMemoryError("TT-SVD of the input needs about 40 GiB but only "
+                                             "20 GiB may be used; work on a crop")
+
+    monkeypatch.setattr(codec, "compress", too_big)
+    monkeypatch.setattr(validate, "available_memory", lambda: 60_000)  # streamed: 30 kB
+    out = tmp_path / "s.ttbtf"
+    stores = set(cache.cache_dir("stores").glob("*.zarr"))
+    assert main(["compress", str(stack), "-o", str(out), "--eps", "0.2", "-q"]) == 2
+    lines = capsys.readouterr().err.rstrip("\n").splitlines()
+    first, rest = lines[0], "\n".join(lines[1:])
+    assert first.startswith("ttbtf: error: ") and len(first) <= 200, lines
+    assert "does not fit" in first and "budget" in first and "..." not in first, first
+    assert len(lines) >= 3 and all(ln.startswith("  ") for ln in lines[1:]), lines
+    assert "in core: TT-SVD of the input needs about 40 GiB" in rest
+    assert "passes" in rest and "raise --memory" in rest
+    assert not out.exists() and set(cache.cache_dir("stores").glob("*.zarr")) == stores

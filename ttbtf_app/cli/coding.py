@@ -68,7 +68,7 @@ def cmd_compress(args: argparse.Namespace) -> int:
             c = codec.compress(btf, method=args.method, eps=eps, ranks=ranks, order=args.order,
                                storage=args.storage, progress=bar)
         except ttcore.InsufficientMemoryError as exc:
-            if not cli_scale.can_stream(args, btf):
+            if not cli_scale.can_stream(args):
                 raise
             c, too_big = None, str(exc)  # above the memory: streamed from a store (below)
         if c is not None:

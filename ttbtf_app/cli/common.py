@@ -31,7 +31,17 @@ is used. --size, --crop, --step, --views and --lights cut it down for quick runs
 
 
 class UsageError(Exception):
-    """Bad usage or bad input: exit code 2."""
+    """Bad usage or bad input: exit code 2.
+
+    ``headline`` and ``details``, when given: the cause in one short line and the lines
+    after it, for a long message (as :class:`ttcore.btf.BTFFormatError` has them).
+    """
+
+    def __init__(self, message: str, *, headline: str | None = None,
+                 details: Sequence[str] = ()) -> None:
+        super().__init__(message)
+        self.headline = headline
+        self.details = list(details)
 
 
 class Interrupted(KeyboardInterrupt):

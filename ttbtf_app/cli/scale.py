@@ -49,25 +49,25 @@ def wants_streaming(args: argparse.Namespace) -> bool:
     return bool((spec and is_store(spec)) or args.memory or args.workers or args.scheduler)
 
 
-def can_stream(args: argparse.Namespace, btf: Any) -> bool:
-    """Whether an in-memory input that does not fit can be compressed streamed instead: the
-    extra is installed, the method and order allow it and the plan fits the budget."""
-    from ttcore import methods
-    from ttcore.btf.zarrstore import Layout
-    from ttcore.codec import parse_order
+def can_stream(args: argparse.Namespace) -> bool:
+    """Whether an in-memory input that does not fit could be compressed streamed instead: the
+    extra is installed and the method and order allow it (whether the plan fits the budget
+    :func:`cmd_compress_store` says, with both reasons when it does not)."""
     from ttcore.scale import available
+    from ttcore.scale.codec import STREAMED_METHODS
 
-    how = methods.streamed(args.method)
-    if not available("zarr") or how is None or args.order == "auto":
-        return False
-    try:
-        budget = _budget(args)
-        order = parse_order(args.order)
-        assert order != "auto"  # refused above
-        plan = how.plan(Layout.of(btf), eps=args.eps, ranks=None, order=order, memory=budget)
-    except ValueError:
-        return False
-    return plan.fits
+    return available("zarr") and args.method in STREAMED_METHODS and args.order != "auto"
+
+
+def _refused(exc: Any, btf: Any, reason: str) -> UsageError:
+    """A plan's :class:`~ttcore.scale.BudgetError` as a usage error: its cause first, the
+    numbers after it; for a fallback (``reason``: why the in-core job did not fit either)
+    the cause says that neither way fits."""
+    if not reason:
+        return UsageError(str(exc), headline=exc.headline, details=exc.details)
+    head = f"{btf.name} does not fit in memory, in core or streamed: streamed it {exc.shortfall}"
+    details = [f"in core: {reason}", f"streamed: {exc.headline}", *exc.details]
+    return UsageError("; ".join([head, *details]), headline=head, details=details)
 
 
 def _engine(args: argparse.Namespace, budget: int | None) -> Any:
@@ -120,50 +120,60 @@ def cmd_compress_store(args: argparse.Namespace, btf: Any = None, reason: str = 
     ``reason`` says why); it is converted to a store in the cache and streamed.
     """
     from ttcore import format as fmt
-    from ttcore import methods
-    from ttcore.scale import BudgetError
-    from ttcore.scale.codec import compress_store
+    from ttcore.methods import DEFAULT_EPS
+    from ttcore.scale import BudgetError, plan_tt, plan_tucker
+    from ttcore.scale.codec import STREAMED_METHODS, compress_store
 
     if args.output is None:
         raise UsageError("compress needs -o OUT.ttbtf")
     out = Path(args.output)
     if not out.parent.is_dir():
         raise UsageError(f"output folder {out.parent} does not exist")
-    how = methods.streamed(args.method)
-    if how is None:
+    if args.method not in STREAMED_METHODS:
         raise UsageError(f"--method {args.method} has no streamed version (a .zarr input "
-                         f"or --memory/--workers/--scheduler); use "
-                         f"{' or '.join(methods.streamed_names())}")
+                             f"or --memory/--workers/--scheduler); use "
+                             f"{' or '.join(STREAMED_METHODS)}")
     if args.order == "auto":
         raise UsageError("--order auto is not available streamed; give the order")
     eps, ranks = common._eps_ranks(args)
     budget = _budget(args)
     t0 = time.perf_counter()
-    if reason and not args.json:
-        sys.stderr.write(f"ttbtf: {reason.split(';')[0]}: compressing streamed from a chunked "
-                         "store in the cache instead\n")
     with common._progress(args) as bar:
-        store = _store_for(args, common.scaled(bar, 0.0, 0.05), btf)
         engine = _engine(args, budget)
         try:
+            from ttcore.btf.zarrstore import Layout
             from ttcore.codec import parse_order
 
             order = parse_order(args.order)
             assert order != "auto"  # refused above (UsageError)
             local = 0 if engine.distributed else engine.workers
+            # an input in memory is planned from the layout its store will have: a budget
+            # that cannot be met is refused before the store is made
+            store = None if btf is not None else _store_for(args, common.scaled(bar, 0.0, 0.05))
+            target = Layout.of(btf) if store is None else store
             try:
-                plan = how.plan(store, eps=eps, ranks=ranks, order=order, memory=budget,
-                                local_tasks=local)
+                if args.method == "tt":
+                    plan = plan_tt(target, eps if eps is not None else DEFAULT_EPS, order,
+                                   ranks, budget, local)
+                else:
+                    plan = plan_tucker(target, None if ranks is None else list(
+                        ranks if isinstance(ranks, (list, tuple)) else [ranks] * 5),
+                        memory=budget, local_tasks=local)
                 plan.check()
             except BudgetError as exc:
-                raise UsageError(str(exc)) from None
+                raise _refused(exc, btf, reason) from None
             if not args.json:
+                if reason:
+                    sys.stderr.write(f"ttbtf: {reason.split(';')[0]}: compressing streamed "
+                                     "from a chunked store in the cache instead\n")
                 sys.stderr.write(f"ttbtf: plan: {plan.describe()} ({engine.describe()})\n")
+            if store is None:
+                store = _store_for(args, common.scaled(bar, 0.0, 0.05), btf)
             try:
                 c = compress_store(store, args.method, eps, ranks, order, args.storage,
                                    common.scaled(bar, 0.05, 0.98), memory=budget, engine=engine)
             except BudgetError as exc:  # the HOOI part of an eps Tucker, before its passes
-                raise UsageError(str(exc)) from None
+                raise _refused(exc, btf, reason) from None
         finally:
             engine.close()
         fmt.save(out, c, progress=bar)
@@ -184,10 +194,8 @@ def add_batch(sub: Any, common: argparse.ArgumentParser) -> None:
     p.add_argument("inputs", nargs="+", metavar="INPUT",
                    help="BTF files or folders, .zarr stores, or built-in material names")
     p.add_argument("-o", "--output", required=True, metavar="DIR", help="output folder")
-    first = methods.default().name
-    p.add_argument("--method", default=first, metavar="M[,M]",
-                   help=f"methods, comma-separated ({', '.join(methods.names())}; default "
-                   f"{first})")
+    p.add_argument("--method", default="tt", metavar="M[,M]",
+                   help=f"methods, comma-separated ({', '.join(methods.names())}; default tt)")
     p.add_argument("--eps", metavar="E[,E]", help="tolerances, comma-separated "
                    f"(default {methods.DEFAULT_EPS:g})")
     p.add_argument("--ranks", metavar="R,...", help="ranks instead of --eps (one setting)")

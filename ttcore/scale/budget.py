@@ -35,14 +35,17 @@ class BudgetError(InsufficientMemoryError):
         The cause in one line (what needs how much, the budget).
     details
         The numbers and the remedy, for the lines after it.
+    shortfall
+        The headline without the job: ``"needs at least ... but the budget is ..."``.
     """
 
     def __init__(self, message: str, plan: Plan, headline: str | None = None,
-                 details: Sequence[str] = ()) -> None:
+                 details: Sequence[str] = (), shortfall: str = "") -> None:
         super().__init__(message)
         self.plan = plan
         self.headline = message if headline is None else headline
         self.details = list(details)
+        self.shortfall = shortfall
 
 
 def parse_size(text: str | int | float) -> int:
@@ -147,11 +150,12 @@ class Plan:
             return self
         worst = max(self.steps, key=lambda s: s[1]) if self.steps else ("the job", self.peak)
         need = max(self.peak, self.task_peak)
-        head = (f"{self.what} needs at least {format_bytes(need)} but the budget is "
-                f"{format_bytes(self.budget)}")
+        short = (f"needs at least {format_bytes(need)} but the budget is "
+                 f"{format_bytes(self.budget)}")
+        head = f"{self.what} {short}"
         parts = (f"largest part: {worst[0]}, {format_bytes(worst[1])}",
                  f"{self.passes} passes, {format_bytes(self.bytes_read)} to read")
         remedy = (f"raise --memory to {format_bytes(need * 1.05)} or more, or use smaller "
                   "tiles or ranks")
         raise BudgetError(f"{head} ({'; '.join(parts)}); {remedy}", self, head,
-                          (*parts, remedy))
+                          (*parts, remedy), short)
