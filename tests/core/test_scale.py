@@ -6,6 +6,7 @@ import json
 import math
 import os
 import sys
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -159,6 +160,22 @@ def test_streamed_tt_equals_in_core_at_a_quarter_budget(tmp_path, rng):
     assert abs(tt.error - true) <= 1e-6
     plan = plan_tt(st, 0.01, memory=budget, local_tasks=1)
     assert plan.fits and plan.peak <= budget and plan.passes == 3
+
+
+def test_streamed_tt_replans_the_width_of_c_once_the_last_rank_is_known(tmp_path, rng):
+    """The plan caps r_3 for the largest r_4 the budget allows; once pass 1 has found r_4 = 3
+    the Gram is smaller and C may be wider: the job reaches eps instead of capping r_3."""
+    a = _tt_tensor(rng)
+    st = _store(tmp_path, a)
+    budget = 780_000
+    cap4, cap3 = plan_tt(st, 0.01, memory=budget, local_tasks=1).rank_caps.values()
+    assert cap4 >= 3 and cap3 < 4  # planned for r_4 = cap4, C could not hold rank 4
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", ttcore.ToleranceWarning)
+        tt, peak = _traced_peak(lambda: tt_svd_store(st, 0.01, memory=budget,
+                                                     engine=LocalEngine(1), dtype=np.float64))
+    assert peak <= budget
+    assert tt.ranks == (4, 5, 4, 3) and not tt.rank_capped and tt.error <= 0.01
 
 
 def test_streamed_tt_float32_meets_eps(tmp_path, rng):

@@ -109,6 +109,17 @@ def _memory(store: BTFStore | Layout, perm: Sequence[int], r4: int, r3: int, ite
     return driver + local_tasks * task, task, parts
 
 
+def _largest_r3(store: BTFStore | Layout, perm: Sequence[int], r4: int, r3_top: int,
+                itemsize: int, local_tasks: int, budget: int) -> int:
+    """The largest ``r_3 <= r3_top`` that fits the budget with last bond rank ``r4`` (at least 1)."""
+    lo, hi = 1, r3_top
+    while lo < hi:
+        mid = (lo + hi + 1) // 2
+        drv, task, _ = _memory(store, perm, r4, mid, itemsize, local_tasks, budget)
+        lo, hi = (mid, hi) if drv <= budget and task <= budget else (lo, mid - 1)
+    return lo
+
+
 def plan_tt(store: BTFStore | Layout, eps: float, order: Sequence[int] | None = None,
             max_rank: int | None = None, memory: int | str | None = None,
             local_tasks: int = 1, dtype: DTypeLike = np.float32) -> Plan:
@@ -119,7 +130,8 @@ def plan_tt(store: BTFStore | Layout, eps: float, order: Sequence[int] | None = 
     so the job fits: the Gram gets at most half the budget, ``C`` the rest. A
     rank that would need more is capped (the error is still exact and a
     :class:`~ttcore.ToleranceWarning` says so); the plan does not fit when
-    even rank 1 does not.
+    even rank 1 does not. The job re-plans ``r_3``'s cap once pass 1 has fixed
+    ``r_4``: a smaller Gram leaves ``C`` more room.
     """
     perm = check_order(order, 5)
     _check_order(perm)
@@ -136,12 +148,7 @@ def plan_tt(store: BTFStore | Layout, eps: float, order: Sequence[int] | None = 
             break
         r4 -= 1
     r3_top = min(d[3] * r4, m2, max_rank or m2)
-    lo, hi = 1, r3_top
-    while lo < hi:  # the largest r3 that fits with this r4
-        mid = (lo + hi + 1) // 2
-        drv, task, _ = _memory(store, perm, r4, mid, itemsize, local_tasks, budget)
-        lo, hi = (mid, hi) if drv <= budget and task <= budget else (lo, mid - 1)
-    r3 = lo
+    r3 = _largest_r3(store, perm, r4, r3_top, itemsize, local_tasks, budget)
     drv, task, parts = _memory(store, perm, r4, r3, itemsize, local_tasks, budget)
     names = "xycvl"
     plan = Plan(f"streamed TT-SVD of {store.label} ({' x '.join(map(str, store.shape))} "
@@ -299,6 +306,12 @@ def _run(st: BTFStore, eps: float, perm: tuple[int, ...], max_rank: int | None,
     spent = max(0.0, norm2 - kept1)
     r4 = v4.shape[1]
     log.info("streamed TT-SVD step 1: rank %d, discarded %.4g of %.4g", r4, spent, a1)
+
+    # the planned cap of r3 assumed the largest r4 the budget allows; with the r4 found,
+    # the Gram is smaller and C may be wider
+    m2 = d[0] * d[1] * d[2]
+    cap3 = max(cap3, _largest_r3(st, perm, r4, min(d[3] * r4, m2, max_rank or m2),
+                                 cdtype.itemsize, _local_tasks(eng), plan.budget))
 
     # pass 2: Gram of the second-to-last unfolding of A x V4
     n2 = d[3] * r4
