@@ -10,8 +10,9 @@ reports (``ru_maxrss`` of the child and its reaped children) belongs to one cont
     time, peak RSS, exact error, ranks and the stated plan.
 ``quarter``
     The same generator at 200 x 200 (a quarter: 2.7e9 values), TT-SVD at eps 0.05 three
-    ways in one run: in-core (the store read into memory, :func:`ttcore.tt_svd`),
-    streamed from the store in this process, and on a LocalCluster of 2 worker processes.
+    ways in one run: in-core (the store read into memory, :func:`ttcore.tt_svd`; once with
+    the machine's BLAS threads and once with BLAS held to one thread), streamed from the
+    store in this process, and on a LocalCluster of 2 worker processes.
 ``batch``
     ``ttbtf batch`` over the six synthetic materials at 128 x 128 (TT, eps 0.05) on a
     LocalCluster(2), against the same jobs one after another in one process: wall times
@@ -182,6 +183,12 @@ def part_big(args: argparse.Namespace) -> dict[str, Any]:
             "stderr": res["stderr"] if res["rc"] else ""}
 
 
+#: The quarter's contenders; the second holds BLAS to one thread (on a loaded 2-core machine
+#: OpenBLAS's own two threads wait for each other: measured 17x slower on a Gram block).
+VARIANTS = ("in-core", "in-core (BLAS 1 thread)", "streamed", "LocalCluster(2)")
+IN_CORE_BLAS1 = VARIANTS[1]
+
+
 def variant(name: str, store: str, memory: str, max_rank: int) -> dict[str, Any]:
     """One contender of the quarter-size job (run in its own process)."""
     import warnings
@@ -194,13 +201,19 @@ def variant(name: str, store: str, memory: str, max_rank: int) -> dict[str, Any]
     st = zarrstore.open_store(store)
     t0 = time.perf_counter()
     extra: dict[str, Any] = {}
-    if name == "in-core":
+    if name.startswith("in-core"):
+        import contextlib
+
+        from threadpoolctl import threadpool_limits
+
         data = st.to_btf().data
         t_read = time.perf_counter() - t0
         t1 = time.perf_counter()
         # right to left, as the streamed TT-SVD runs (auto could pick the other sweep,
         # whose ranks may differ slightly)
-        tt = ttcore.tt_svd(data, 0.05, max_rank=max_rank, sweep="right")
+        with (threadpool_limits(1, user_api="blas") if name == IN_CORE_BLAS1
+              else contextlib.nullcontext()):
+            tt = ttcore.tt_svd(data, 0.05, max_rank=max_rank, sweep="right")
         extra = {"t_read_s": t_read, "t_tt_s": time.perf_counter() - t1}
     elif name == "streamed":
         tt = tt_svd_store(st, 0.05, max_rank=max_rank, memory=memory)
@@ -225,7 +238,7 @@ def part_quarter(args: argparse.Namespace) -> dict[str, Any]:
     if args.only_store:
         return {"store": str(path), "shape": list(st.shape), "t_generate_s": t_gen}
     rows = []
-    for name in ("in-core", "streamed", "LocalCluster(2)"):
+    for name in VARIANTS:
         res = _measured([sys.executable, str(Path(__file__)), "variant", "--name", name,
                          "--store", str(path), "--memory", args.memory,
                          "--max-rank", str(args.max_rank)], args.timeout)
@@ -245,7 +258,7 @@ def compare(rows: list[dict[str, Any]], budget: int, tol: float = 1e-6) -> dict[
     ok = [r for r in rows if "error" in r]
     same_ranks = len(ok) == len(rows) and len({tuple(r["ranks"]) for r in ok}) == 1
     diff = max((abs(r["error"] - ok[0]["error"]) for r in ok), default=math.inf)
-    streamed = [r for r in rows if r.get("variant") != "in-core"]
+    streamed = [r for r in rows if not str(r.get("variant")).startswith("in-core")]
     return {"all_ran": len(ok) == len(rows), "same_ranks": same_ranks,
             "max_error_difference": diff, "equal": same_ranks and diff <= tol,
             "streamed_within_budget": bool(streamed) and all(

@@ -24,7 +24,17 @@ ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "docs" / "screenshots"
 
 # name: (settings, --compress, description)
-STATES: dict[str, tuple[dict[str, object], str | None, str]] = {
+State = tuple[dict[str, object], str | None, str]
+
+
+def _scene(mesh: str, azimuth: int, elevation: int, what: str, **more: object) -> State:
+    """A scene-mode state (per-texel view and light) after every method's job."""
+    return ({"view/mesh": mesh, "scene/on": "true", "scene/azimuth": azimuth,
+             "scene/elevation": elevation, **{k.replace("_", "/"): v for k, v in more.items()}},
+            "all", what)
+
+
+STATES: dict[str, State] = {
     "01-default-material": ({"view/layout": "original", "view/light": 30, "view/view": 0},
                             None, "the built-in material opened, original only"),
     "02-tt-vs-tucker": ({"view/layout": "compare", "view/light": 30, "view/view": 7},
@@ -37,23 +47,18 @@ STATES: dict[str, tuple[dict[str, object], str | None, str]] = {
                             "draped cloth, and the spatial/angular error maps"),
     "05-charts": ({"view/layout": "tt", "view/tab": 2, "view/light": 40}, "all",
                   "rank profile and PSNR against size"),
-    "06-scene-sphere-light-left": ({"view/mesh": "sphere", "scene/on": "true",
-                                    "scene/azimuth": 200, "scene/elevation": 35}, "all",
-                                   "scene mode: per-texel view and light on a sphere"),
-    "07-scene-sphere-light-grazing": ({"view/mesh": "sphere", "scene/on": "true",
-                                       "scene/azimuth": 330, "scene/elevation": 10}, "all",
-                                      "scene mode: the light moved to a grazing angle"),
-    "08-scene-cloth-light-high": ({"view/mesh": "cloth", "scene/on": "true",
-                                   "scene/azimuth": 250, "scene/elevation": 60}, "all",
-                                  "scene mode: draped cloth under a high light"),
-    "09-scene-cloth-light-low": ({"view/mesh": "cloth", "scene/on": "true",
-                                  "scene/azimuth": 20, "scene/elevation": 20}, "all",
-                                 "scene mode: draped cloth, light low from the other side"),
+    "06-scene-sphere-light-left": _scene("sphere", 200, 35, "scene mode: per-texel view and "
+                                         "light on a sphere"),
+    "07-scene-sphere-light-grazing": _scene("sphere", 330, 10, "scene mode: the light moved to "
+                                            "a grazing angle"),
+    "08-scene-cloth-light-high": _scene("cloth", 250, 60, "scene mode: draped cloth under a "
+                                        "high light"),
+    "09-scene-cloth-light-low": _scene("cloth", 20, 20, "scene mode: draped cloth, light low "
+                                       "from the other side"),
     "10-min-compare": ({"view/layout": "compare", "view/light": 30, "view/view": 7}, "all",
                        "the minimum window size: every method side by side, all controls"),
-    "11-min-scene-charts": ({"view/mesh": "sphere", "scene/on": "true", "scene/azimuth": 200,
-                             "scene/elevation": 35, "view/tab": 2}, "all",
-                            "the minimum window size in scene mode, with the charts tab"),
+    "11-min-scene-charts": _scene("sphere", 200, 35, "the minimum window size in scene mode, "
+                                  "with the charts tab", view_tab=2),
 }
 #: The window size of a state: 1600 x 1000, or the minimum for the ``NN-min-*`` states.
 WINDOW, MIN_WINDOW = "1600x1000", "min"

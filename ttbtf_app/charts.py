@@ -83,7 +83,9 @@ def result_colour(index: int) -> str:
 
 
 def result_name(rec: Record) -> str:
-    """A legend name naming the result fully: label, tolerance or ranks, order."""
+    """A legend name naming the result fully: label, tolerance or ranks, and its mode order
+    (``rec["layout"]`` when given: the app's records name how order-invariant methods
+    arrange the modes instead, see ``Result.layout``; ``"any"``: nothing)."""
     label = str(rec.get("label") or method_style(str(rec.get("method", "")))["name"])
     if rec.get("eps") is not None:
         what = f"eps {float(rec['eps']):.3g}"
@@ -91,7 +93,8 @@ def result_name(rec: Record) -> str:
         what = "ranks " + "x".join(str(int(r)) for r in rec["ranks"])
     else:
         what = ""
-    order = f" {rec['order']}" if rec.get("order") else ""
+    layout = str(rec.get("layout") or rec.get("order") or "")
+    order = f" {layout}" if layout and layout != "any" else ""
     return f"{label} {what}{order}".strip()
 
 
@@ -232,7 +235,8 @@ def rank_profile(ax: Any, results: Sequence[Record], axis_names: Sequence[str] =
     A result with one rank per mode (``len(axis_names)`` ranks) is drawn as bars over the
     modes x, y, c, v, l; one with bond ranks (one fewer, or one more with 1 at both ends) as
     a line over the bonds of its own mode order - each bond's tick names the two modes it
-    joins, one line of tick text per order in the chart (in the legend's order); any other
+    joins, one line of tick text per order in the chart (in the legend's order), on a row
+    of its own under the modes' when there are bars too; any other
     rank list as a dashed level at its largest rank. Every result has its own colour
     (``record["colour"]``, else its method's) and a unique legend entry.
     """
@@ -261,15 +265,16 @@ def rank_profile(ax: Any, results: Sequence[Record], axis_names: Sequence[str] =
     for r in other:
         ax.axhline(max(int(v) for v in r["ranks"]), color=_colour(r), linestyle="--",
                    label=f"{names[id(r)]} (rank {max(r['ranks'])})")
-    ticks = list(np.arange(n, dtype=float)) if per_mode or not bonds else []
-    labels = list(axis_names) if ticks else []
-    if bonds:
-        ticks += list(np.arange(n - 1) + 0.5)
-        labels += ["\n".join(f"{o[k]}\u2013{o[k + 1]}" for o in orders) for k in range(n - 1)]
-    ax.set_xticks(ticks)
-    ax.set_xticklabels(labels, fontsize=8)
+    bond_labels = ["\n".join(f"{o[k]}\u2013{o[k + 1]}" for o in orders) for k in range(n - 1)]
+    if per_mode or not bonds:  # the modes on the axis, the bonds (if any) on a row below
+        ax.set_xticks(np.arange(n, dtype=float), list(axis_names), fontsize=8)
+        if bonds:
+            ax.set_xticks(np.arange(n - 1) + 0.5, bond_labels, minor=True, fontsize=8)
+            ax.tick_params(axis="x", which="minor", pad=4 + 1.6 * 8, length=0)
+    else:
+        ax.set_xticks(np.arange(n - 1) + 0.5, bond_labels, fontsize=8)
     ax.set_xlim(-0.6, n - 0.4)
-    ax.set_xlabel("mode (bars) / bond between the modes of each order (lines)"
+    ax.set_xlabel("mode (bars); below it the bonds (lines)"
                   if per_mode and bonds else "bond between modes" if bonds else "mode")
     ax.set_ylabel("rank")
     ax.set_yscale("log")

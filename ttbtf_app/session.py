@@ -122,14 +122,38 @@ class Result:
         return tuple(AXES[i] if isinstance(i, (int, np.integer)) else str(i)
                      for i in self.compressed.order)
 
+    def layout(self) -> tuple[str, str]:
+        """How the decomposition arranges the modes, short (table, legends) and in words.
+
+        An order-sensitive method (the TT): ``("xycvl", "order xycvl")``; a matrix
+        unfolding (the PCA): ``("xyc|vl", "SVD of (x,y,c) x (v,l)")``, one per colour channel
+        ``("xyc|vl per c", ... + ", per c")``; another order-invariant method (Tucker, one
+        factor per mode): ``("any", "order-invariant")``.
+        """
+        m = method_record(self.method)
+        order = "".join(self.order)
+        if m is None or m.order_sensitive:
+            return order, f"order {order}"
+        dec = self.compressed.decomposition
+        split = getattr(dec, "split", None)  # a matrix unfolding: rows | columns
+        if not isinstance(split, int):
+            return "any", "order-invariant"
+        names = self.order  # the decomposition's axes
+        rows, cols = names[:split], names[split:]
+        group = getattr(dec, "group_axis", None)
+        per = f" per {names[group]}" if isinstance(group, int) else ""
+        return (f"{''.join(rows)}|{''.join(cols)}{per}",
+                f"SVD of ({','.join(rows)}) x ({','.join(cols)}){per.replace(' per', ', per')}")
+
     def settings_text(self) -> str:
-        """How it was made: ``"eps 0.05, order xycvl"`` or ``"ranks 12x5x3x20x16, order ..."``."""
+        """How it was made: ``"eps 0.05, order xycvl"``, ``"ranks 12x5x3x20x16,
+        order-invariant"``, ``"eps 0.05, SVD of (x,y,c) x (v,l)"`` (see :meth:`layout`)."""
         rec = self.record()
         if rec["eps"] is not None:
             what = f"eps {rec['eps']:.3g}"
         else:
             what = "ranks " + "x".join(str(r) for r in rec["ranks"])
-        return f"{what}, order {rec['order']}"
+        return f"{what}, {self.layout()[1]}"
 
     def summary_text(self) -> str:
         """What it achieved: ``"140 KB, 33.5 dB"``."""
@@ -143,12 +167,15 @@ class Result:
         return f"{self.record()['label']} ({self.settings_text()}; {self.summary_text()})"
 
     def file_stem(self) -> str:
-        """A file-name part naming the method and its settings: ``tt-eps0.05-xycvl``."""
+        """A file-name part naming the method and its settings: ``tt-eps0.05-xycvl``,
+        ``pca-eps0.05-xyc-vl``, ``tucker-eps0.05`` (the :meth:`layout`, none for any order)."""
         rec = self.record()
         what = (f"eps{rec['eps']:.3g}" if rec["eps"] is not None
                 else "r" + "x".join(str(r) for r in rec["ranks"]))
         label = "".join(ch for ch in rec["label"].lower() if ch.isalnum())
-        return f"{label}-{what}-{rec['order']}"
+        layout = "" if rec["layout"] == "any" else "-" + "-".join(
+            rec["layout"].replace("|", " ").split())
+        return f"{label}-{what}{layout}"
 
     def record(self) -> dict[str, Any]:
         """The flat dict the table, the CSV export and the charts use."""
@@ -160,6 +187,7 @@ class Result:
             "label": self.label or matched_label(self.compressed),
             "method": self.method,
             "order": "".join(self.order),
+            "layout": self.layout()[0],
             "eps": None if eps is None else float(eps),
             "ranks": self.ranks,
             "nbytes": _num(m.get("nbytes")),
@@ -309,10 +337,12 @@ class JobSpec:
             tol = f"ranks {r}"
         else:
             tol = f"eps {self.eps:g}"
+        m = method_record(self.method)
         order = self.order if isinstance(self.order, str) else "".join(self.order or AXES)
+        order = f", order {order}" if m is None or m.order_sensitive else ""
         extra = "".join(f" + {m.short}(1)/{m.short}(2)" for m in matchers(self.method)
                         ) if self.matched else ""
-        return f"{method_short(self.method)} {tol}, order {order}{extra}"
+        return f"{method_short(self.method)} {tol}{order}{extra}"
 
 
 def run_job(btf: BTF, spec: JobSpec, progress: ttcore.ProgressCallback) -> list[Result]:

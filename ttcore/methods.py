@@ -40,12 +40,16 @@ __all__ = [
     "Swept",
     "Method",
     "Param",
+    "Streamed",
     "all_methods",
     "baseline",
     "default",
     "get",
     "names",
     "register",
+    "register_streamed",
+    "streamed",
+    "streamed_names",
     "unregister",
 ]
 
@@ -309,6 +313,11 @@ class Method:
         return self._role("ranks")
 
     @property
+    def streamed(self) -> Streamed | None:
+        """How it compresses a chunked store without loading it (:func:`streamed`)."""
+        return streamed(self.name)
+
+    @property
     def options(self) -> dict[str, Any]:
         """The options (neither tolerance nor ranks) and their defaults."""
         return {p.name: p.default for p in self.params if p.role == "option"}
@@ -334,7 +343,37 @@ class Method:
         return out
 
 
+@dataclass(frozen=True)
+class Streamed:
+    """How a method compresses a chunked BTF store (:mod:`ttcore.scale`) without loading it.
+
+    Registered by the method's streamed implementation (in :mod:`ttcore.scale`, a layer
+    above the decompositions) with :func:`register_streamed`; a method without one is not
+    offered for stores, ``--memory``, ``--workers`` or ``--scheduler``.
+
+    Attributes
+    ----------
+    plan
+        ``plan(store, *, eps, ranks, order, memory, local_tasks) -> Plan``: the passes,
+        bytes and peak memory of the job (a :class:`~ttcore.scale.Plan`, checked before any
+        work) for a store or its :class:`~ttcore.btf.zarrstore.Layout`; ``eps`` ``None``
+        means the default tolerance, ``ranks`` as the method's rank parameter parses them.
+    compress
+        ``compress(store, *, eps, ranks, order, progress, memory, engine, **options) ->
+        (decomposition, settings)``: the streamed decomposition and the settings to record
+        beside the common ones (as :data:`CompressFunction`).
+    options
+        The keywords of :func:`ttcore.scale.codec.compress_store` it takes (e.g.
+        ``("iters",)``).
+    """
+
+    plan: Callable[..., Any]
+    compress: Callable[..., tuple[Decomposition, dict[str, Any]]]
+    options: tuple[str, ...] = ()
+
+
 _REGISTRY: dict[str, Method] = {}
+_STREAMED: dict[str, Streamed] = {}
 
 
 def register(method: Method, *, replace: bool = False) -> Method:
@@ -404,3 +443,24 @@ def all_methods(listed_only: bool = True) -> tuple[Method, ...]:
     registration order."""
     return tuple(sorted((m for m in _REGISTRY.values() if m.listed or not listed_only),
                         key=lambda m: m.position))
+
+
+def register_streamed(name: str, how: Streamed) -> Streamed:
+    """Declare that method ``name`` can compress a chunked store, and how (see
+    :class:`Streamed`); called when its streamed implementation is imported."""
+    if not isinstance(how, Streamed):
+        raise TypeError(f"register_streamed takes a ttcore.methods.Streamed, got "
+                        f"{type(how).__name__}")
+    _STREAMED[name] = how
+    return how
+
+
+def streamed(name: str) -> Streamed | None:
+    """The streamed implementation of method ``name`` (``None``: it has none, or no such
+    method). Registered when :mod:`ttcore.scale` is imported."""
+    return _STREAMED.get(name)
+
+
+def streamed_names() -> tuple[str, ...]:
+    """Names of the listed methods that can compress a chunked store, in listing order."""
+    return tuple(m.name for m in all_methods() if m.name in _STREAMED)

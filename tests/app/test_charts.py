@@ -67,8 +67,27 @@ def test_rank_profile_shows_tt_bonds_and_tucker_modes():
     bars = [p.get_height() for p in ax.patches]
     assert sorted(bars) == sorted([8, 8, 3, 10, 10])
     labels = [t.get_text() for t in ax.get_xticklabels()]
-    assert labels[:5] == list("xycvl")  # the modes of the bars
-    assert labels[5:] == ["x\u2013y", "y\u2013c", "c\u2013v", "v\u2013l"]  # the bonds
+    assert labels == list("xycvl")  # the modes of the bars
+    bonds = [t.get_text() for t in ax.get_xticklabels(minor=True)]
+    assert bonds == ["x\u2013y", "y\u2013c", "c\u2013v", "v\u2013l"]  # the bonds, below
+    plt.close(fig)
+
+
+@pytest.mark.parametrize("width", [4.0, 5.0, 7.0])
+def test_rank_profile_tick_labels_never_overlap(width):
+    """Modes (bars) and bonds of two orders (lines) on a narrow chart: no tick text
+    touches another (the bonds' row sits under the modes')."""
+    recs = [*RECORDS[:3], dict(RECORDS[0], id=9, order="lxycv", ranks=(1, 3, 9, 12, 6, 1))]
+    fig, ax = plt.subplots(figsize=(width, 2.5), layout="constrained")
+    charts.rank_profile(ax, recs)
+    fig.canvas.draw()
+    renderer = fig.canvas.get_renderer()
+    boxes = [(t.get_text(), _bbox(t, renderer)) for minor in (False, True)
+             for t in ax.get_xticklabels(minor=minor) if t.get_text() and t.get_visible()]
+    assert len(boxes) == 9
+    for i, (a, ba) in enumerate(boxes):
+        for b, bb in boxes[i + 1:]:
+            assert not ba.overlaps(bb), (a, b)
     plt.close(fig)
 
 

@@ -34,6 +34,17 @@ def test_compress_store_states_the_plan(tmp_path, capsys):
     assert info["settings"]["streamed"] is True and info["relative_error"] <= 0.1
 
 
+def test_a_method_without_a_streamed_version_is_refused_naming_those_with_one(tmp_path,
+                                                                              capsys):
+    st = _store(tmp_path / "m.zarr")
+    out = tmp_path / "m.ttbtf"
+    assert main(["compress", str(st.path), "-o", str(out), "--method", "pca", "-q"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == ("ttbtf: error: --method pca has no streamed version (a .zarr input or "
+                   "--memory/--workers/--scheduler); use tt or tucker"), err
+    assert not out.exists()
+
+
 def test_too_small_budget_exits_2_before_any_work(tmp_path, capsys, monkeypatch):
     st = _store(tmp_path / "m.zarr")
     from ttcore.scale import kernels

@@ -112,6 +112,21 @@ def test_a_stale_overlay_shows_while_a_frame_recomputes(qtbot, loaded, monkeypat
     assert "light #40" in scene.caption(INFO)
 
 
+def test_order_invariant_methods_state_what_they_factorise_not_an_order(qtbot, loaded):
+    w = loaded
+    scene = w.viewports.scene
+    jobs = run(qtbot, w, ["tt", "tucker", "pca"], eps=0.1)
+    titles = {j.title.split()[0]: j.title for j in jobs}
+    assert ", order xycvl" in titles["TT"]
+    assert "order" not in titles["Tucker"] and "order" not in titles["PCA"]
+    pca, tucker = scene.caption("pca"), scene.caption("tucker")
+    assert "eps 0.1, SVD of (x,y,c) x (v,l)" in pca and "order" not in pca
+    assert "eps 0.1, order-invariant" in tucker and "order xycvl" not in tucker
+    assert "eps 0.1, order xycvl" in scene.caption("tt")
+    layouts = {r["method"]: r["layout"] for r in w.results.model.records()}
+    assert layouts == {"tt": "xycvl", "tucker": "any", "pca": "xyc|vl"}
+
+
 def test_captions_state_what_each_viewport_shows_and_follow_the_selection(qtbot, loaded):
     from ttbtf_app.gui.viewports import platform_pixels
 

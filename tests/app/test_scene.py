@@ -213,3 +213,27 @@ def test_slice_and_scene_agree_at_a_sampled_view():
         atlas = f.rgb["original"][::-1]  # atlas rows run up the texture; the screen down it
         slice_ = np.ascontiguousarray(data[:, :, :, 0, light].transpose(1, 0, 2))  # (Y, X, C)
         np.testing.assert_array_equal(atlas, slice_)
+
+
+def test_captions_are_broken_between_words_to_stay_inside_narrow_viewports():
+    cells = len(default_slots())
+    p = pv.Plotter(off_screen=True, shape=(1, cells), border=False, window_size=(640, 400))
+    s = Scene(PyVistaRenderer(p), font_size=14)
+    try:
+        long = "eps 0.05, order xycvl\n34 KB, 33.5 dB (newest); 8,603 texel decodes, 23 ms"
+        s.set_texture("tt", np.zeros((4, 4, 3), np.uint8), long)
+        s.render()
+        k = s.slots.index("tt")
+        ren = p.renderers[k]
+        x0, _ = ren.GetOrigin()
+        width = ren.GetSize()[0]
+        shown = s.renderer.text(k)
+        assert s.caption("tt").split() == shown.split()  # every word, in order
+        assert shown.count("\n") > long.count("\n") + 1  # broken to fit about 160 px
+        bx0, bx1, _, _ = s.renderer.text_box(k)
+        assert x0 <= bx0 and bx1 <= x0 + width
+        s.set_layout("tt")  # the whole window: the lines join again
+        s.render()
+        assert s.renderer.text(k).count("\n") == s.caption("tt").count("\n")
+    finally:
+        s.close()

@@ -248,8 +248,16 @@ def test_results_state_how_they_were_made_and_the_view_state_says_why_shown(rng)
     assert a.summary_text() == "40 KB, 33.5 dB"
     assert a.describe() == "TT (eps 0.05, order lxycv; 40 KB, 33.5 dB)"
     assert a.file_stem() == "tt-eps0.05-lxycv"
-    assert b.settings_text() == "ranks 8x8x3x10x10, order xycvl"
-    assert b.file_stem() == "tucker-r8x8x3x10x10-xycvl"
+    assert b.settings_text() == "ranks 8x8x3x10x10, order-invariant"
+    assert b.file_stem() == "tucker-r8x8x3x10x10"
+
+    class P(C):
+        method, order = "pca", (0, 1, 2, 3, 4)
+        decomposition = type("D", (), {"ranks": (7,), "split": 3, "group_axis": 2})()
+
+    assert Result(P()).settings_text() == "eps 0.05, SVD of (x,y,c) x (v,l), per c"
+    assert Result(P()).layout()[0] == "xyc|vl per c"
+    assert Result(P()).file_stem() == "pca-eps0.05-xyc-vl-per-c"
     state = ViewState(lambda r: r.method)
     state.clear(["tt", "tucker"])
     state.show([a, b])
@@ -314,3 +322,77 @@ def test_the_picker_takes_any_number_of_directions_such_as_151(qtbot):
     assert abs(d.theta[p.index()] - 60) < 2
     p.set_index(200)
     assert p.index() == 200 % 151
+
+
+def _overlaps(figure):
+    """Pairs of a figure's texts and axes frames that intersect (a text may touch its own
+    axes' frame) by more than a pixel each way, and texts that leave the figure."""
+    renderer = figure.canvas.get_renderer()
+    items = []
+    for k, ax in enumerate(figure.axes):
+        items.append((k, "frame", ax.get_window_extent(renderer)))
+        texts = [ax.title, ax.xaxis.label, ax.yaxis.label]
+        for axis in (ax.xaxis, ax.yaxis):  # the tick labels drawn: those inside the limits
+            lo, hi = sorted(axis.get_view_interval())
+            texts += [t for v, t in zip(axis.get_ticklocs(), axis.get_ticklabels(), strict=True)
+                      if lo - 1e-9 <= v <= hi + 1e-9]
+        items += [(k, t.get_text(), t.get_window_extent(renderer)) for t in texts
+                  if t.get_visible() and t.get_text()]
+        if ax.get_legend() is not None:
+            items.append((k, "legend", ax.get_legend().get_window_extent(renderer)))
+    page = figure.bbox
+    out = [(f"{k}:{a}", "outside the figure") for k, a, b in items
+           if b.x0 < page.x0 - 1 or b.y0 < page.y0 - 1 or b.x1 > page.x1 + 1
+           or b.y1 > page.y1 + 1]
+    for i, (ka, a, ba) in enumerate(items):
+        for kb, b, bb in items[i + 1:]:
+            if ka == kb and "frame" in (a, b):
+                continue
+            if (min(ba.x1, bb.x1) - max(ba.x0, bb.x0) > 1
+                    and min(ba.y1, bb.y1) - max(ba.y0, bb.y0) > 1):
+                out.append((f"{ka}:{a}", f"{kb}:{b}"))
+    return out
+
+
+def test_error_map_rows_keep_their_height_and_nothing_in_them_overlaps(qtbot, rng):
+    from ttbtf_app.gui.errormaps import ErrorMapsWidget, MapRow
+
+    w = ErrorMapsWidget()
+    qtbot.addWidget(w)
+    w.resize(700, 260)  # shorter than three rows: the rows keep their height and scroll
+    w.show()
+    qtbot.waitExposed(w)
+    rows = [MapRow(m, f"{m.upper()} (eps 0.05, order xycvl)", spatial=rng.random((32, 32)),
+                   angular=rng.random((81, 81))) for m in ("tt", "tucker", "pca")]
+    w.set_rows(rows)
+    w.set_spatial({r.method: r.spatial for r in rows}, "view 3, light 12")
+    w.set_angular({r.method: r.angular for r in rows}, "texel (16, 16)")
+    assert w.canvas.height() >= 3 * w.row_height() > w.area.viewport().height()
+    assert "view 3, light 12" in w.info.text() and "texel (16, 16)" in w.info.text()
+    w.canvas.draw()
+    assert len(w.figure.axes) == 12  # 3 rows x (2 maps + 2 colour bars)
+    assert _overlaps(w.figure) == []
+    # the titles name each row's result once, one line each
+    assert all("\n" not in ax.get_title() for ax in w.figure.axes[::2])
+
+
+def test_the_charts_keep_a_readable_size_in_a_small_window(qtbot, tmp_path):
+    from ttbtf_app.gui.chartsview import MIN_CANVAS, ChartsWidget
+
+    w = ChartsWidget()
+    qtbot.addWidget(w)
+    w.resize(560, 240)  # the Charts tab at the window's minimum size
+    w.show()
+    qtbot.waitExposed(w)
+    recs = [{"id": k, "method": m, "label": m.upper(), "eps": 0.05, "order": "xycvl",
+             "layout": lay, "psnr": 30.0 + k, "nbytes": 4000 * (k + 1), "ranks": ranks,
+             "t_random_ms": 0.01, "t_decompose_s": 1.0}
+            for k, (m, lay, ranks) in enumerate((("tt", "xycvl", (1, 8, 12, 9, 5, 1)),
+                                                 ("tucker", "any", (8, 8, 3, 10, 10)),
+                                                 ("pca", "xyc|vl", (7,))))]
+    w.set_records(recs)
+    qtbot.waitUntil(lambda: w.canvas.width() >= MIN_CANVAS[0])
+    assert w.canvas.height() >= MIN_CANVAS[1]
+    w.canvas.draw()
+    w.grab().save(str(tmp_path / "charts.png"))
+    assert _overlaps(w.figure) == []

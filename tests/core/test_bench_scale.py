@@ -66,9 +66,10 @@ def test_variants_agree_on_a_small_store(tmp_path: Path) -> None:
     """In-core and streamed contenders of the quarter part: same ranks, errors within 1e-6."""
     store = tmp_path / "s.zarr"
     bench.generate(store, 8, tile=4)
-    inc = bench.variant("in-core", str(store), "200MB", 2000)
     st = bench.variant("streamed", str(store), "200MB", 2000)
-    assert inc["ranks"] == st["ranks"]
-    assert math.isclose(inc["error"], st["error"], abs_tol=1e-6)
+    for name in ("in-core", bench.IN_CORE_BLAS1):
+        inc = bench.variant(name, str(store), "200MB", 2000)
+        assert inc["ranks"] == st["ranks"]
+        assert math.isclose(inc["error"], st["error"], abs_tol=1e-6)
     assert 0 < st["error"] <= 0.05
     assert np.all(np.array(st["ranks"]) >= 1)

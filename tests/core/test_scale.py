@@ -381,3 +381,38 @@ def test_batch_on_the_cluster(tmp_path, rng, client):
     for r1, r2 in zip(rows, local, strict=True):
         assert r1["result_ranks"] == r2["result_ranks"]
         assert abs(r1["relative_error"] - r2["relative_error"]) <= 1e-9
+
+
+# ---- the registry's hook: which methods stream, and how ---------------------------------
+
+
+def test_a_method_streams_through_what_it_registered(tmp_path, rng, monkeypatch):
+    """compress_store takes a method's streamed version from ttcore.methods (no method named
+    in ttcore.scale): one without is refused naming those with one; one that registers a
+    Streamed is run through it, with only the options it declares, its settings recorded."""
+    from ttcore import methods
+    from ttcore.scale.codec import compress_store
+
+    assert methods.streamed_names() == ("tt", "tucker")
+    assert methods.get("tt").streamed is methods.streamed("tt")
+    assert methods.get("pca").streamed is None and methods.streamed("nonesuch") is None
+    st = _store(tmp_path, _tt_tensor(rng))
+    with pytest.raises(ValueError, match="with tt or tucker; got method 'pca'"):
+        compress_store(st, "pca", 0.05, engine=LocalEngine(1))
+
+    seen: dict = {}
+
+    def compress(store, *, eps, ranks, order, progress, memory, engine, **options):
+        seen.update(options, eps=eps, ranks=ranks, order=order)
+        dec, _ = methods.get("pca").compress(np.asarray(store.to_btf().data), eps=eps,
+                                             ranks=ranks, order=order, progress=None)
+        return dec, {"components": dec.ranks, "by": "the test's hook"}
+
+    monkeypatch.setitem(methods._STREAMED, "pca",
+                        methods.Streamed(plan=lambda *a, **k: None, compress=compress,
+                                         options=("iters",)))
+    assert methods.streamed_names() == ("tt", "tucker", "pca")
+    c = compress_store(st, "pca", 0.05, engine=LocalEngine(1), iters=7, budget="fixed")
+    assert seen == {"iters": 7, "eps": 0.05, "ranks": None, "order": (0, 1, 2, 3, 4)}
+    assert c.method == "pca" and c.settings["by"] == "the test's hook"
+    assert c.settings["streamed"] is True and c.metrics["relative_error"] <= 0.05 + 1e-6

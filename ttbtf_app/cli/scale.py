@@ -53,10 +53,11 @@ def can_stream(args: argparse.Namespace) -> bool:
     """Whether an in-memory input that does not fit could be compressed streamed instead: the
     extra is installed and the method and order allow it (whether the plan fits the budget
     :func:`cmd_compress_store` says, with both reasons when it does not)."""
+    from ttcore import methods
     from ttcore.scale import available
-    from ttcore.scale.codec import STREAMED_METHODS
 
-    return available("zarr") and args.method in STREAMED_METHODS and args.order != "auto"
+    return (available("zarr") and methods.streamed(args.method) is not None
+            and args.order != "auto")
 
 
 def _refused(exc: Any, btf: Any, reason: str) -> UsageError:
@@ -120,19 +121,20 @@ def cmd_compress_store(args: argparse.Namespace, btf: Any = None, reason: str = 
     ``reason`` says why); it is converted to a store in the cache and streamed.
     """
     from ttcore import format as fmt
-    from ttcore.methods import DEFAULT_EPS
-    from ttcore.scale import BudgetError, plan_tt, plan_tucker
-    from ttcore.scale.codec import STREAMED_METHODS, compress_store
+    from ttcore import methods
+    from ttcore.scale import BudgetError
+    from ttcore.scale.codec import compress_store
 
     if args.output is None:
         raise UsageError("compress needs -o OUT.ttbtf")
     out = Path(args.output)
     if not out.parent.is_dir():
         raise UsageError(f"output folder {out.parent} does not exist")
-    if args.method not in STREAMED_METHODS:
+    how = methods.streamed(args.method)
+    if how is None:
         raise UsageError(f"--method {args.method} has no streamed version (a .zarr input "
-                             f"or --memory/--workers/--scheduler); use "
-                             f"{' or '.join(STREAMED_METHODS)}")
+                         f"or --memory/--workers/--scheduler); use "
+                         f"{' or '.join(methods.streamed_names())}")
     if args.order == "auto":
         raise UsageError("--order auto is not available streamed; give the order")
     eps, ranks = common._eps_ranks(args)
@@ -152,13 +154,8 @@ def cmd_compress_store(args: argparse.Namespace, btf: Any = None, reason: str = 
             store = None if btf is not None else _store_for(args, common.scaled(bar, 0.0, 0.05))
             target = Layout.of(btf) if store is None else store
             try:
-                if args.method == "tt":
-                    plan = plan_tt(target, eps if eps is not None else DEFAULT_EPS, order,
-                                   ranks, budget, local)
-                else:
-                    plan = plan_tucker(target, None if ranks is None else list(
-                        ranks if isinstance(ranks, (list, tuple)) else [ranks] * 5),
-                        memory=budget, local_tasks=local)
+                plan = how.plan(target, eps=eps, ranks=ranks, order=order, memory=budget,
+                                local_tasks=local)
                 plan.check()
             except BudgetError as exc:
                 raise _refused(exc, btf, reason) from None
@@ -194,8 +191,10 @@ def add_batch(sub: Any, common: argparse.ArgumentParser) -> None:
     p.add_argument("inputs", nargs="+", metavar="INPUT",
                    help="BTF files or folders, .zarr stores, or built-in material names")
     p.add_argument("-o", "--output", required=True, metavar="DIR", help="output folder")
-    p.add_argument("--method", default="tt", metavar="M[,M]",
-                   help=f"methods, comma-separated ({', '.join(methods.names())}; default tt)")
+    first = methods.default().name
+    p.add_argument("--method", default=first, metavar="M[,M]",
+                   help=f"methods, comma-separated ({', '.join(methods.names())}; default "
+                   f"{first})")
     p.add_argument("--eps", metavar="E[,E]", help="tolerances, comma-separated "
                    f"(default {methods.DEFAULT_EPS:g})")
     p.add_argument("--ranks", metavar="R,...", help="ranks instead of --eps (one setting)")

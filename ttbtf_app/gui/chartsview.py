@@ -11,13 +11,24 @@ from typing import Any
 
 from matplotlib.backends.backend_qtagg import FigureCanvasQTAgg
 from matplotlib.figure import Figure
-from qtpy.QtWidgets import QComboBox, QDoubleSpinBox, QHBoxLayout, QLabel, QVBoxLayout, QWidget
+from qtpy.QtWidgets import (
+    QComboBox,
+    QDoubleSpinBox,
+    QFrame,
+    QHBoxLayout,
+    QLabel,
+    QScrollArea,
+    QVBoxLayout,
+    QWidget,
+)
 
 from .. import charts
 
 __all__ = ["ChartsWidget"]
 
 CM = 1 / 2.54
+#: The charts' smallest size in pixels (width, height).
+MIN_CANVAS = (860, 300)
 
 
 class ChartsWidget(QWidget):
@@ -51,9 +62,14 @@ class ChartsWidget(QWidget):
         lay.addLayout(top)
         self.figure = Figure(figsize=(9, 3), layout="constrained")
         self.canvas = FigureCanvasQTAgg(self.figure)
-        self.canvas.setMinimumHeight(180)
+        # below this the two charts and their legends do not fit: the tab scrolls instead
+        self.canvas.setMinimumSize(*MIN_CANVAS)
         self.canvas.setToolTip("Charts of every result in the session (File > Export chart)")
-        lay.addWidget(self.canvas, 1)
+        self.area = QScrollArea()
+        self.area.setWidgetResizable(True)
+        self.area.setFrameShape(QFrame.Shape.NoFrame)
+        self.area.setWidget(self.canvas)
+        lay.addWidget(self.area, 1)
         self.ax_ranks, self.ax_speed = self.figure.subplots(1, 2)
         self._records: list[dict[str, Any]] = []
         self._highlight: list[int] = []

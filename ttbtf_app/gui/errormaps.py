@@ -19,15 +19,20 @@ from matplotlib.figure import Figure
 from qtpy.QtCore import Signal
 from qtpy.QtWidgets import (
     QCheckBox,
+    QFrame,
     QHBoxLayout,
     QLabel,
     QProgressBar,
     QPushButton,
+    QScrollArea,
     QVBoxLayout,
     QWidget,
 )
 
 __all__ = ["ErrorMapsWidget", "MapRow"]
+
+#: A row of maps is at least this many pixels high, or this many text lines.
+ROW_MIN, ROW_FONTS = 200, 13
 
 
 @dataclass
@@ -102,10 +107,14 @@ class ErrorMapsWidget(QWidget):
         lay.addLayout(busy)
         self.figure = Figure(figsize=(8, 3), layout="constrained")
         self.canvas = FigureCanvasQTAgg(self.figure)
-        self.canvas.setMinimumHeight(160)
         self.canvas.setToolTip("Left: error per texel at the chosen view and light (click a "
                                "texel). Right: error over all views x lights.")
-        lay.addWidget(self.canvas, 1)
+        # each method's row keeps a readable height; more rows than fit scroll
+        self.area = QScrollArea()
+        self.area.setWidgetResizable(True)
+        self.area.setFrameShape(QFrame.Shape.NoFrame)
+        self.area.setWidget(self.canvas)
+        lay.addWidget(self.area, 1)
         self.texel: tuple[int, int] = (0, 0)
         self.encoding = "srgb8"
         self.shared = True
@@ -178,13 +187,20 @@ class ErrorMapsWidget(QWidget):
             self.texel = (x, y)
             self.texel_clicked.emit(x, y)
 
+    def row_height(self) -> int:
+        """The pixels one method's row of maps gets (titles, labels and ticks included)."""
+        return max(ROW_MIN, int(ROW_FONTS * self.fontMetrics().height()))
+
     def redraw(self) -> None:
         scale = "one scale for all methods" if self.shared else "one scale per map"
         self.info.setText(f"Colour: {self.unit()}, 0 black to the top of the scale yellow "
-                          f"({scale}; the toggle is above the 3-D view).")
+                          f"({scale}; the toggle is above the 3-D view). Left: per texel, "
+                          f"{self.spatial_note}. Right: over views x lights, "
+                          f"{self.angular_note or 'click a texel'}.")
         self.figure.clear()
         self._spatial_axes = []
         rows = self.rows
+        self.canvas.setMinimumHeight(self.row_height() * max(1, len(rows)))
         if not rows:
             ax = self.figure.subplots()
             ax.set_axis_off()
@@ -196,12 +212,10 @@ class ErrorMapsWidget(QWidget):
         axes = np.atleast_2d(self.figure.subplots(len(rows), 2, squeeze=False))
         for r, (ax_s, ax_a) in zip(rows, axes, strict=True):
             self._spatial_axes.append(ax_s)
-            self._draw(ax_s, r.spatial, sp_top[r.method], r,
-                       f"error per texel\n{self.spatial_note}", "x (texel column)",
-                       "y (texel row)", "spatial")
-            self._draw(ax_a, r.angular, an_top[r.method], r,
-                       f"error over views x lights\n{self.angular_note}", "light index",
-                       "view index", "angular")
+            self._draw(ax_s, r.spatial, sp_top[r.method], r, f"{r.title}: per texel",
+                       "x (texel column)", "y (texel row)", "spatial")
+            self._draw(ax_a, r.angular, an_top[r.method], r, "over views x lights",
+                       "light index", "view index", "angular")
             if r.spatial is not None:
                 ax_s.plot([self.texel[0]], [self.texel[1]], marker="+", color="cyan",
                           markersize=10)
@@ -213,7 +227,7 @@ class ErrorMapsWidget(QWidget):
         ax.set_ylabel(yl, fontsize=8)
         ax.tick_params(labelsize=7)
         stale = " (updating...)" if kind in self.stale else ""
-        ax.set_title(f"{row.title}: {what}{stale}", fontsize=8, color=row.colour)
+        ax.set_title(f"{what}{stale}", fontsize=8, color=row.colour, wrap=True)
         if data is None:
             ax.text(0.5, 0.5, "nothing to show", ha="center", va="center",
                     transform=ax.transAxes, color="gray")
@@ -221,7 +235,7 @@ class ErrorMapsWidget(QWidget):
         im = ax.imshow(data, cmap="inferno", vmin=0.0, vmax=vmax, interpolation="nearest",
                        alpha=0.45 if stale else 1.0)
         cb = self.figure.colorbar(im, ax=ax, shrink=0.9)
-        cb.set_label(f"{self.unit()}; max {float(np.max(data)):.3g}", fontsize=7)
+        cb.set_label(f"max {float(np.max(data)):.3g}", fontsize=7)  # the unit: in the info line
         cb.ax.tick_params(labelsize=7)
 
     def save(self, path: str, metadata: dict[str, str] | None = None) -> None:

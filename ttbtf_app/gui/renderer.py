@@ -30,6 +30,8 @@ log = logging.getLogger(__name__)
 LOADED_REPEAT = (2.0, 2.0)
 
 Rect = tuple[float, float, float, float]
+#: A caption's distance from its cell's edges, as a fraction of the cell.
+_TEXT_MARGIN = 0.015
 
 
 class Renderer(abc.ABC):
@@ -54,7 +56,8 @@ class Renderer(abc.ABC):
 
     @abc.abstractmethod
     def set_text(self, cell: int, text: str, size: int, colour: str = "#000000") -> None:
-        """The caption in ``cell``'s upper left corner (``size`` in pixels)."""
+        """The caption in ``cell``'s upper left corner (``size`` in pixels); a line wider
+        than the cell is broken between words, again whenever the cell's width changes."""
 
     @abc.abstractmethod
     def set_overlay(self, cell: int, text: str | None, size: int) -> None:
@@ -188,6 +191,8 @@ class _Cell:
     """What one cell holds (VTK objects and the values they were made from)."""
 
     texture: pv.Texture | None = None
+    caption: str = ""
+    fitted_width: int = -1  # the cell width the caption's lines were broken for
     lit: bool = False
     visible: bool = True
     dimmed: bool = False
@@ -225,6 +230,8 @@ class PyVistaRenderer(Renderer):
         self._callback: Callable[[], None] | None = None
         self._observed: Any = None
         self._tag: int | None = None
+        self._window: Any = None
+        self._start = 0
         self._closed = False
         plotter.set_background("white")
         for cell in range(self._n):
@@ -271,13 +278,52 @@ class PyVistaRenderer(Renderer):
     def set_text(self, cell: int, text: str, size: int, colour: str = "#000000") -> None:
         c = self._cells[cell]
         if c.text is None:
-            c.text = self._text_actor(cell, (0.015, 0.985), top=True)
+            c.text = self._text_actor(cell, (_TEXT_MARGIN, 1.0 - _TEXT_MARGIN), top=True)
             c.text.GetTextProperty().SetBackgroundColor(1.0, 1.0, 1.0)
             c.text.GetTextProperty().SetBackgroundOpacity(0.75)
-        c.text.SetInput(text)
         prop = c.text.GetTextProperty()
         prop.SetFontSize(int(size))
         prop.SetColor(*_rgb(colour))
+        c.caption = text
+        self._fit_text(cell)
+
+    def _fit_text(self, cell: int) -> None:
+        """Break the caption's lines between words to fit the cell's width (a word wider
+        than the cell stays whole)."""
+        import vtk
+
+        c = self._cells[cell]
+        width = int(self.plotter.renderers[cell].GetSize()[0])
+        c.fitted_width = width
+        room = width * (1.0 - 2 * _TEXT_MARGIN) - 2
+        measure = vtk.vtkTextRenderer.GetInstance()
+        prop, dpi = c.text.GetTextProperty(), int(self.plotter.render_window.GetDPI())
+
+        def fits(line: str) -> bool:
+            box = [0, 0, 0, 0]
+            measure.GetBoundingBox(prop, line, box, dpi)
+            return box[1] - box[0] <= room
+
+        lines: list[str] = []
+        for line in c.caption.split("\n"):
+            words = line.split(" ")
+            cur = words[0]
+            for word in words[1:]:
+                if fits(f"{cur} {word}"):
+                    cur = f"{cur} {word}"
+                else:
+                    lines.append(cur)
+                    cur = "  " + word  # a continued line is indented
+            lines.append(cur)
+        c.text.SetInput("\n".join(lines))
+
+    def text_box(self, cell: int) -> tuple[int, int, int, int]:
+        """The caption's pixel box ``(x0, x1, y0, y1)`` in the window, for tests."""
+        actor, ren = self._cells[cell].text, self.plotter.renderers[cell]
+        box = [0.0] * 4
+        actor.GetBoundingBox(ren, box)  # relative to the anchor
+        x, y = actor.GetPositionCoordinate().GetComputedDisplayValue(ren)
+        return (int(box[0] + x), int(box[1] + x), int(box[2] + y), int(box[3] + y))
 
     def text(self, cell: int) -> str:
         """The caption of ``cell`` (for tests)."""
@@ -399,14 +445,22 @@ class PyVistaRenderer(Renderer):
 
     def render(self) -> None:
         if not self._closed:
+            self._refit()
             self.plotter.render()
 
+    def _refit(self, *_args: Any) -> None:
+        """Break the captions anew where a cell's width changed (layout, window size); runs
+        before every render (also those the Qt widget starts itself, as on a resize)."""
+        for cell, (c, ren) in enumerate(zip(self._cells, self.plotter.renderers, strict=True)):
+            if c.text is not None and int(ren.GetSize()[0]) != c.fitted_width:
+                self._fit_text(cell)
+
     def image(self) -> np.ndarray:
-        self.plotter.render()
+        self.render()
         return np.asarray(self.plotter.screenshot(None, return_img=True))
 
     def save(self, path: str) -> None:
-        self.plotter.render()
+        self.render()
         self.plotter.screenshot(path)
 
     def close(self) -> None:
@@ -416,6 +470,7 @@ class PyVistaRenderer(Renderer):
         self._callback = None
         if self._observed is not None and self._tag is not None:
             self._observed.RemoveObserver(self._tag)
+            self._window.RemoveObserver(self._start)
         self._observed = None
         self.plotter.close()
 
@@ -468,6 +523,8 @@ class PyVistaRenderer(Renderer):
         cam = self.plotter.renderers[0].GetActiveCamera()
         self._observed = cam
         self._tag = cam.AddObserver("ModifiedEvent", self._modified)
+        self._window = self.plotter.render_window  # any cell may be drawn alone: the window's
+        self._start = self._window.AddObserver("StartEvent", self._refit)
 
     def _modified(self, *_args: Any) -> None:
         if self._callback is not None:

@@ -6,8 +6,14 @@ import csv
 import os
 from typing import Any
 
-from qtpy.QtCore import (QAbstractTableModel, QModelIndex, QPersistentModelIndex,
-                         QSortFilterProxyModel, Qt, Signal)
+from qtpy.QtCore import (
+    QAbstractTableModel,
+    QModelIndex,
+    QPersistentModelIndex,
+    QSortFilterProxyModel,
+    Qt,
+    Signal,
+)
 from qtpy.QtGui import QColor
 from qtpy.QtWidgets import (
     QAbstractItemView,
@@ -33,7 +39,8 @@ __all__ = ["COLUMNS", "ResultsModel", "ResultsProxy", "ResultsView", "write_csv"
 COLUMNS: tuple[tuple[str, str, str, str], ...] = (
     ("label", "Method", "The method; (1)/(2): the seed paper's pair matched to a result (same "
      "PSNR, same size)", "{}"),
-    ("order", "Order", "Mode order the decomposition used", "{}"),
+    ("layout", "Order", "The mode order used; an order-invariant method shows what it "
+     "factorises instead (xyc|vl: the (x,y,c) x (v,l) unfolding; any: any order)", "{}"),
     ("setting", "Setting", "Requested relative error (eps), or fixed ranks", "{}"),
     ("ranks", "Ranks", "The ranks the result has (bond ranks or ranks per mode, by method)",
      "{}"),
@@ -51,7 +58,7 @@ COLUMNS: tuple[tuple[str, str, str, str], ...] = (
 SORT_ROLE = Qt.ItemDataRole.UserRole + 1
 #: Columns given up first when the table is narrower than all of them (the CSV keeps all).
 DROP_ORDER = ("ops_per_texel", "peak_kind", "compression_ratio", "t_decompose_s", "relative_error",
-              "order")
+              "layout")
 
 
 def _cell(rec: dict[str, Any], key: str) -> Any:
@@ -261,7 +268,7 @@ class ResultsView(QWidget):
             self.selected.emit([self.model.result(r) for r in rows])
 
 
-CSV_FIELDS = ("label", "method", "order", "eps", "ranks", "nbytes", "compression_ratio",
+CSV_FIELDS = ("label", "method", "order", "layout", "eps", "ranks", "nbytes", "compression_ratio",
               "psnr", "peak_kind", "relative_error", "t_decompose_s", "t_random_ms",
               "ops_per_texel", "source")
 

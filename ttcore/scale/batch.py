@@ -24,6 +24,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
+from .. import methods as registry
 from .._atomic import atomic_open
 from ..methods import DEFAULT_EPS
 from ..progress import ProgressCallback, report
@@ -84,13 +85,15 @@ def _setting(eps: float | None, ranks: Any) -> str:
 
 
 def make_jobs(inputs: Sequence[str], out_dir: str | os.PathLike[str],
-              methods: Sequence[str] = ("tt",), eps: Sequence[float | None] = (None,),
+              methods: Sequence[str] | None = None, eps: Sequence[float | None] = (None,),
               ranks: Sequence[Any] = (None,), **common: Any) -> list[Job]:
     """The grid ``inputs x methods x eps x ranks`` as jobs writing into ``out_dir``.
 
     ``common`` are the other :class:`Job` fields (``size``, ``order``, ``storage``,
-    ``iters``, ``memory``). Output names: ``<input>-<method>-<eps or ranks>.ttbtf``.
+    ``iters``, ``memory``); ``methods`` ``None``: the default method. Output names:
+    ``<input>-<method>-<eps or ranks>.ttbtf``.
     """
+    methods = (registry.default().name,) if methods is None else methods
     out = Path(out_dir)
     jobs = []
     for spec in inputs:
@@ -155,7 +158,7 @@ def run_job(job: Job) -> dict[str, Any]:
             name = job.input.removeprefix("synthetic:")
             btf = (tb.synthetic(name) if job.size is None
                    else tb.synthetic(name, size=job.size))
-        options = {"iters": job.iters} if job.method == "tucker" else {}
+        options = {"iters": job.iters} if "iters" in registry.get(job.method).options else {}
         c = compress(btf, job.method, eps=job.eps, ranks=job.ranks, order=job.order,
                      storage=job.storage, **options)  # type: ignore[arg-type]
     save(job.output, c)

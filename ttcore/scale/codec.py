@@ -9,22 +9,18 @@ from typing import Any
 
 import numpy as np
 
+from .. import methods
 from ..btf.dataset import peak_kind
 from ..btf.zarrstore import BTFStore
 from ..codec import CompressedBTF, order_names, parse_order, time_random_access
 from ..methods import DEFAULT_EPS
 from ..progress import ProgressCallback, scaled
 from .engine import Engine, make_engine
-from .tt import tt_svd_store
-from .tucker import tucker_store
 
-__all__ = ["STREAMED_METHODS", "compress_store"]
-
-#: Methods with a streamed implementation.
-STREAMED_METHODS = ("tt", "tucker")
+__all__ = ["compress_store"]
 
 
-def compress_store(store: BTFStore | str, method: str = "tt", eps: float | None = None,
+def compress_store(store: BTFStore | str, method: str | None = None, eps: float | None = None,
                    ranks: int | Sequence[int] | None = None,
                    order: str | Sequence[int | str] | None = None, storage: str = "float16",
                    progress: ProgressCallback | None = None, *, memory: int | str | None = None,
@@ -32,7 +28,9 @@ def compress_store(store: BTFStore | str, method: str = "tt", eps: float | None 
                    budget: str = "adaptive") -> CompressedBTF:
     """Compress a store with a streamed TT-SVD or Tucker (see :mod:`ttcore.scale`).
 
-    Parameters are those of :func:`ttcore.codec.compress`, plus ``memory``
+    Parameters are those of :func:`ttcore.codec.compress` (a method with a streamed
+    implementation, :func:`ttcore.methods.streamed_names`; the default method when
+    ``None``), plus ``memory``
     (budget, default from the machine), ``client`` (a :class:`distributed.Client`)
     or ``engine``. The metrics come from the passes: ``relative_error`` and
     ``psnr`` are the decomposition's exact error before the cast to ``storage``
@@ -41,9 +39,11 @@ def compress_store(store: BTFStore | str, method: str = "tt", eps: float | None 
     """
     t_start = time.perf_counter()
     st = store if isinstance(store, BTFStore) else BTFStore(store)
-    if method not in STREAMED_METHODS:
-        raise ValueError(f"a store is compressed streamed, with {' or '.join(STREAMED_METHODS)}; "
-                         f"got method {method!r}")
+    method = methods.default().name if method is None else method
+    how = methods.streamed(method)
+    if how is None:
+        raise ValueError(f"a store is compressed streamed, with "
+                         f"{' or '.join(methods.streamed_names())}; got method {method!r}")
     if storage not in ("float16", "float32"):
         raise ValueError(f"storage must be 'float16' or 'float32', got {storage!r}")
     if eps is None and ranks is None:
@@ -60,17 +60,11 @@ def compress_store(store: BTFStore | str, method: str = "tt", eps: float | None 
     sub = scaled(progress, 0.0, 0.97)
     t0 = time.perf_counter()
     try:
-        if method == "tt":
-            if ranks is not None and not isinstance(ranks, (int, np.integer)):
-                raise ValueError(f"TT ranks are one rank cap (an int), got {ranks!r}")
-            settings.update(ranks=None if ranks is None else int(ranks), budget=budget)
-            dec: Any = tt_svd_store(st, 0.0 if eps is None else eps, parsed,
-                                    None if ranks is None else int(ranks), sub, memory=memory,
-                                    engine=eng, budget=budget)
-        else:
-            settings.update(ranks=None if ranks is None else ranks, iters=int(iters))
-            dec = tucker_store(st, ranks=ranks, eps=None if ranks is not None else eps,
-                               iters=iters, progress=sub, memory=memory, engine=eng)
+        options = {k: v for k, v in (("iters", iters), ("budget", budget)) if k in how.options}
+        dec: Any
+        dec, own_settings = how.compress(st, eps=eps, ranks=ranks, order=parsed, progress=sub,
+                                         memory=memory, engine=eng, **options)
+        settings.update(own_settings)
     finally:
         if own:
             eng.close()

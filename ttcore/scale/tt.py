@@ -35,6 +35,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import DTypeLike
 
+from .. import methods as registry
 from .._validate import ToleranceWarning, check_eps, check_order, format_bytes
 from ..btf.zarrstore import BTFStore, Layout, Tile
 from ..decompositions.tt.rounding import step_allowance
@@ -374,3 +375,26 @@ def _run(st: BTFStore, eps: float, perm: tuple[int, ...], max_rank: int | None,
              error, format_bytes(sum(cc.nbytes for cc in cores)))
     return TensorTrain(cores, perm, error=error, norm=math.sqrt(norm2), rank_capped=capped,
                        eps=eps, methods=methods)
+
+
+# ---- the TT's streamed implementation in the registry of methods ----------------------------
+
+
+def _plan(store: BTFStore | Layout, *, eps: float | None, ranks: int | None,
+          order: Sequence[int], memory: int | str | None, local_tasks: int = 1) -> Plan:
+    return plan_tt(store, eps if eps is not None else registry.DEFAULT_EPS, order, ranks, memory,
+                   local_tasks)
+
+
+def _compress(store: BTFStore, *, eps: float | None, ranks: Any, order: Sequence[int],
+              progress: ProgressCallback | None, memory: int | str | None, engine: Engine,
+              budget: str = "adaptive") -> tuple[TensorTrain, dict[str, Any]]:
+    if ranks is not None and not isinstance(ranks, (int, np.integer)):
+        raise ValueError(f"TT ranks are one rank cap (an int), got {ranks!r}")
+    cap = None if ranks is None else int(ranks)
+    dec = tt_svd_store(store, 0.0 if eps is None else eps, order, cap, progress, memory=memory,
+                       engine=engine, budget=budget)
+    return dec, {"ranks": cap, "budget": budget}
+
+
+registry.register_streamed("tt", registry.Streamed(_plan, _compress, options=("budget",)))

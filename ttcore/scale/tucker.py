@@ -30,6 +30,7 @@ from typing import Any
 
 import numpy as np
 
+from .. import methods as registry
 from .._validate import check_eps
 from ..btf.zarrstore import BTFStore, Layout, Tile
 from ..decompositions.tucker.hooi import _clip_ranks
@@ -284,3 +285,26 @@ def _run(st: BTFStore, fixed: list[int] | None, eps: float | None, iters: int,
     log.info("streamed Tucker: ranks %s, error %.6g (per iteration %s)", ranks, error, errors)
     return Tucker(core.astype(np.float32), full, error=error, errors_per_iteration=errors,
                   norm=math.sqrt(norm2))
+
+
+# ---- the Tucker's streamed implementation in the registry of methods ------------------------
+
+
+def _plan(store: BTFStore | Layout, *, eps: float | None, ranks: int | Sequence[int] | None,
+          order: Sequence[int], memory: int | str | None, local_tasks: int = 1) -> Plan:
+    """Its plan (the mode order and, with ranks given, the tolerance do not matter)."""
+    per_mode = None if ranks is None else (
+        [int(ranks)] * 5 if isinstance(ranks, (int, np.integer)) else list(ranks))
+    return plan_tucker(store, per_mode, memory=memory, local_tasks=local_tasks)
+
+
+def _compress(store: BTFStore, *, eps: float | None, ranks: int | Sequence[int] | None,
+              order: Sequence[int], progress: ProgressCallback | None,
+              memory: int | str | None, engine: Engine,
+              iters: int = 3) -> tuple[Tucker, dict[str, Any]]:
+    dec = tucker_store(store, ranks=ranks, eps=None if ranks is not None else eps, iters=iters,
+                       progress=progress, memory=memory, engine=engine)
+    return dec, {"ranks": ranks, "iters": int(iters)}
+
+
+registry.register_streamed("tucker", registry.Streamed(_plan, _compress, options=("iters",)))
