@@ -7,7 +7,10 @@ problems (listed), the slowest case. Not part of CI.
 Run::
 
     flock /work/heavy.lock env PYTHONPATH=. python benchmarks/bench_fuzz.py --cases 3000 \\
-        [--seed 1] [--limit 20] [--workdir DIR]
+        [--seed 1] [--limit 20] [--minutes 18] [--workdir DIR]
+
+``--minutes`` (or SIGTERM/SIGINT) stops after the case in progress and reports the cases
+that ran (``cases`` against ``cases_asked``).
 """
 
 from __future__ import annotations
@@ -16,6 +19,7 @@ import argparse
 import collections
 import json
 import os
+import signal
 import sys
 import tempfile
 import time
@@ -33,24 +37,39 @@ def main() -> int:
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--limit", type=float, default=fuzzing.TIME_LIMIT,
                    help="seconds a case may take before it counts as a hang")
+    p.add_argument("--minutes", type=float, default=None,
+                   help="stop after this many minutes and report the cases that ran")
     p.add_argument("--workdir", type=Path, default=None)
     args = p.parse_args()
     t0 = time.perf_counter()
+    stop = []
+    signal.signal(signal.SIGTERM, lambda *_: stop.append("SIGTERM"))
+    results: list[fuzzing.Result] = []
     with tempfile.TemporaryDirectory(dir=args.workdir) as tmp:
-        results = fuzzing.campaign(Path(tmp), args.cases, args.seed, args.limit)
+        try:
+            for r in fuzzing.cases(Path(tmp), args.cases, args.seed, args.limit):
+                results.append(r)
+                if args.minutes is not None and time.perf_counter() - t0 > 60 * args.minutes:
+                    stop.append(f"--minutes {args.minutes:g}")
+                if stop:
+                    break
+        except KeyboardInterrupt:
+            stop.append("SIGINT")
     seconds = time.perf_counter() - t0
     per_kind: dict[str, collections.Counter[str]] = collections.defaultdict(collections.Counter)
     for r in results:
         per_kind[r.case.kind][f"exit {r.code}"] += 1
         per_kind[r.case.kind]["problems"] += bool(r.problems)
-    slowest = max(results, key=lambda r: r.seconds)
+    slowest = max(results, key=lambda r: r.seconds, default=None)
     print(f"command: {' '.join(sys.argv)}")
     print(f"load: {os.getloadavg()}  wall: {seconds:.1f} s")
-    print(json.dumps({"cases": len(results), "seed": args.seed,
+    print(json.dumps({"cases": len(results), "cases_asked": args.cases,
+                      "stopped_by": stop[0] if stop else None, "seed": args.seed,
                       "problems": sum(bool(r.problems) for r in results),
                       "per_generator": {k: dict(v) for k, v in sorted(per_kind.items())},
-                      "slowest": {"seconds": round(slowest.seconds, 2),
-                                  "case": f"{slowest.case.kind}: {slowest.case.what}"}},
+                      "slowest": None if slowest is None else {
+                          "seconds": round(slowest.seconds, 2),
+                          "case": f"{slowest.case.kind}: {slowest.case.what}"}},
                      indent=1))
     for r in results:
         if r.problems:

@@ -17,7 +17,7 @@ Sources (:class:`Sources`) are built once: a tiny ``.ttbtf``, image stacks with 
 and JSON manifests, and a UBO2003 "skeleton" archive and folder (all 6,561 names,
 one 2 x 2 JPEG each). Mutations of the UBO2003 sources keep to what the reader
 refuses from the listing or the first image (a full 6,561-image decode takes
-seconds); the benchmark's ``--decode`` adds mutations that need the full decode.
+seconds).
 """
 
 from __future__ import annotations
@@ -535,14 +535,14 @@ GENERATORS = {"ttbtf": gen_ttbtf, "ubo2003-zip": gen_ubo_zip, "stack": gen_stack
               "misuse": gen_misuse}
 
 
-def campaign(root: Path, n: int, seed: int, limit: float = TIME_LIMIT,
-             folder_share: float = 0.1) -> list[Result]:
-    """``n`` cases from every generator in turn (seeded), each in a fresh work folder."""
+def cases(root: Path, n: int, seed: int, limit: float = TIME_LIMIT,
+          folder_share: float = 0.1) -> Iterator[Result]:
+    """``n`` cases from every generator in turn (seeded), each in a fresh work folder;
+    yields each result as soon as its case has run (so a run stopped early has counts)."""
     src = Sources(root / "sources").build()
     ubo = src.ubo_folder(root / "ubo_folder" / "material")
     rng = np.random.default_rng(seed)
     kinds = list(GENERATORS)
-    results = []
     for i in range(n):
         work = root / f"case{i:05d}"
         work.mkdir()
@@ -550,9 +550,15 @@ def campaign(root: Path, n: int, seed: int, limit: float = TIME_LIMIT,
             case = gen_ubo_folder(rng, src, work, ubo)
         else:
             case = GENERATORS[kinds[i % len(kinds)]](rng, src, work)
-        results.append(run(case, limit))
+        result = run(case, limit)
         shutil.rmtree(work, ignore_errors=True)
-    return results
+        yield result
+
+
+def campaign(root: Path, n: int, seed: int, limit: float = TIME_LIMIT,
+             folder_share: float = 0.1) -> list[Result]:
+    """All results of :func:`cases`."""
+    return list(cases(root, n, seed, limit, folder_share))
 
 
 if __name__ == "__main__":  # pragma: no cover - a quick look: python tests/fuzzing.py N
