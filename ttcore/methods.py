@@ -23,7 +23,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, Literal, Protocol
+from typing import TYPE_CHECKING, Any, Literal, Protocol, TypeVar
 
 if TYPE_CHECKING:  # annotations only: the decompositions import this module
     import numpy as np
@@ -39,14 +39,18 @@ __all__ = [
     "SweepFunction",
     "Swept",
     "Method",
+    "FromFactors",
     "Param",
     "Streamed",
     "all_methods",
     "baseline",
     "default",
+    "from_factors",
+    "from_factors_names",
     "get",
     "names",
     "register",
+    "register_from_factors",
     "register_streamed",
     "streamed",
     "streamed_names",
@@ -318,6 +322,11 @@ class Method:
         return streamed(self.name)
 
     @property
+    def from_factors(self) -> FromFactors | None:
+        """How it compresses a BTF held as factors without decoding it (:func:`from_factors`)."""
+        return from_factors(self.name)
+
+    @property
     def options(self) -> dict[str, Any]:
         """The options (neither tolerance nor ranks) and their defaults."""
         return {p.name: p.default for p in self.params if p.role == "option"}
@@ -372,8 +381,37 @@ class Streamed:
     options: tuple[str, ...] = ()
 
 
+@dataclass(frozen=True)
+class FromFactors:
+    """How a method compresses a BTF held as linear factors (a ``.btf`` file's
+    :class:`~ttcore.btf.factored.FactoredBTF`) from the factors, without decoding it.
+
+    Registered by the method's factor-based algorithm (in :mod:`ttcore.btf.from_factors`,
+    the btf layer, which the decompositions may not import) with
+    :func:`register_from_factors`; :func:`ttcore.codec.compress` decodes the BTF densely
+    for a method without one.
+
+    Attributes
+    ----------
+    compress
+        ``compress(src, *, eps, ranks, order, progress, **options) -> (decomposition,
+        settings)`` for a linear :class:`~ttcore.btf.factored.FactoredBTF` ``src`` (as
+        :data:`CompressFunction`).
+    error
+        ``error(src, decomposition) -> float``: the exact relative error of a (stored)
+        result against the factors, without decoding them.
+    options
+        The keywords of :func:`ttcore.codec.factored.compress_factored` it takes.
+    """
+
+    compress: Callable[..., tuple[Decomposition, dict[str, Any]]]
+    error: Callable[..., float]
+    options: tuple[str, ...] = ()
+
+
 _REGISTRY: dict[str, Method] = {}
 _STREAMED: dict[str, Streamed] = {}
+_FROM_FACTORS: dict[str, FromFactors] = {}
 
 
 def register(method: Method, *, replace: bool = False) -> Method:
@@ -445,14 +483,26 @@ def all_methods(listed_only: bool = True) -> tuple[Method, ...]:
                         key=lambda m: m.position))
 
 
+_Impl = TypeVar("_Impl", "Streamed", "FromFactors")
+
+
+def _declare(table: dict[str, _Impl], name: str, how: _Impl, kind: type[_Impl],
+             what: str) -> _Impl:
+    if not isinstance(how, kind):
+        raise TypeError(f"{what} takes a ttcore.methods.{kind.__name__}, got "
+                        f"{type(how).__name__}")
+    table[name] = how
+    return how
+
+
+def _listed_in(table: Mapping[str, Any]) -> tuple[str, ...]:
+    return tuple(m.name for m in all_methods() if m.name in table)
+
+
 def register_streamed(name: str, how: Streamed) -> Streamed:
     """Declare that method ``name`` can compress a chunked store, and how (see
     :class:`Streamed`); called when its streamed implementation is imported."""
-    if not isinstance(how, Streamed):
-        raise TypeError(f"register_streamed takes a ttcore.methods.Streamed, got "
-                        f"{type(how).__name__}")
-    _STREAMED[name] = how
-    return how
+    return _declare(_STREAMED, name, how, Streamed, "register_streamed")
 
 
 def streamed(name: str) -> Streamed | None:
@@ -463,4 +513,21 @@ def streamed(name: str) -> Streamed | None:
 
 def streamed_names() -> tuple[str, ...]:
     """Names of the listed methods that can compress a chunked store, in listing order."""
-    return tuple(m.name for m in all_methods() if m.name in _STREAMED)
+    return _listed_in(_STREAMED)
+
+
+def register_from_factors(name: str, how: FromFactors) -> FromFactors:
+    """Declare that method ``name`` can compress a BTF from its factors, and how (see
+    :class:`FromFactors`); called when its factor-based algorithm is imported."""
+    return _declare(_FROM_FACTORS, name, how, FromFactors, "register_from_factors")
+
+
+def from_factors(name: str) -> FromFactors | None:
+    """The factor-based algorithm of method ``name`` (``None``: it has none, or no such
+    method). Registered when :mod:`ttcore.btf.from_factors` is imported (by the codec)."""
+    return _FROM_FACTORS.get(name)
+
+
+def from_factors_names() -> tuple[str, ...]:
+    """Names of the listed methods that compress a BTF from its factors, in listing order."""
+    return _listed_in(_FROM_FACTORS)

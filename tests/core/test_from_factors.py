@@ -106,6 +106,43 @@ def test_compress_factored_measures_exactly(tmp_path) -> None:
     assert ff.supported_order(auto.order)
 
 
+def test_a_method_compresses_from_the_factors_through_what_it_registered(monkeypatch) -> None:
+    """compress_factored and compress take a method's factor-based algorithm from
+    ttcore.methods (no method named in the codec): one without is refused by
+    compress_factored naming those with one (compress decodes it densely instead); one that
+    registers a FromFactors runs through it with only the options it declares."""
+    from ttcore import codec, methods
+
+    src = _source()
+    btf = tb.BTF(src, ubo2014.directions151().subset(range(V)),
+                 ubo2014.directions151().subset(range(L)), "linear", "smooth")
+    assert methods.from_factors_names() == ("tt", "tucker")
+    assert methods.get("tucker").from_factors is methods.from_factors("tucker")
+    assert methods.get("pca").from_factors is None
+    with pytest.raises(ValueError, match="method must be 'tt' or 'tucker', got 'pca'"):
+        compress_factored(btf, "pca", eps=0.05)
+    dense_pca = codec.compress(btf, "pca", eps=0.05)  # decoded densely: no factor algorithm
+    assert not dense_pca.settings.get("from_factors")
+
+    seen: dict = {}
+
+    def compress(src, *, eps, ranks, order, progress, **options):
+        seen.update(options, eps=eps, ranks=ranks, order=order)
+        dec, _ = methods.get("pca").compress(np.asarray(src), eps=eps, ranks=ranks,
+                                             order=order, progress=None)
+        return dec, {"by": "the test's hook"}
+
+    monkeypatch.setitem(methods._FROM_FACTORS, "pca",
+                        methods.FromFactors(compress=compress, options=("iters",),
+                                            error=lambda src, dec: _rel(
+                                                dec.slice({}).astype(np.float64),
+                                                np.asarray(src).astype(np.float64))))
+    c = compress_factored(btf, "pca", eps=0.05, iters=7, budget="uniform")
+    assert seen == {"iters": 7, "eps": 0.05, "ranks": None, "order": (0, 1, 2, 3, 4)}
+    assert c.method == "pca" and c.settings["by"] == "the test's hook"
+    assert c.settings["from_factors"] and c.metrics["relative_error"] <= 0.05 + 1e-4
+
+
 def test_nonlinear_sources_are_refused_with_the_reason() -> None:
     rng = np.random.default_rng(0)
     u = [0.1 * rng.standard_normal((V * L, 2)) for _ in range(3)]

@@ -34,11 +34,12 @@ from __future__ import annotations
 import logging
 import math
 from collections.abc import Sequence
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 import scipy.linalg
 
+from .. import methods as registry
 from .._validate import check_eps, check_memory, check_order
 from ..decompositions.tt import TensorTrain
 from ..decompositions.tucker import Tucker
@@ -324,3 +325,31 @@ def stored_error(src: FactoredBTF, dec: TensorTrain | Tucker,
     else:
         raise TypeError(f"stored_error takes a TensorTrain or Tucker, got {type(dec).__name__}")
     return math.sqrt(max(0.0, aa - 2 * ab + bb) / aa) if aa > 0 else 0.0
+
+
+# ---- the TT's and the Tucker's algorithms from the factors, in the registry of methods ------
+
+
+def _tt(src: FactoredBTF, *, eps: float | None, ranks: int | Sequence[int] | None,
+        order: Sequence[int], progress: ProgressCallback | None,
+        budget: Literal["adaptive", "uniform"] = "adaptive") -> tuple[TensorTrain, dict[str, Any]]:
+    if ranks is not None and not isinstance(ranks, (int, np.integer)):
+        raise ValueError(f"TT ranks are one rank cap (an int), got {ranks!r}")
+    cap = None if ranks is None else int(ranks)
+    dec = tt_from_factors(src, 0.0 if eps is None else eps, order, cap, progress, budget=budget)
+    return dec, {"ranks": cap, "budget": budget}
+
+
+def _tucker(src: FactoredBTF, *, eps: float | None, ranks: int | Sequence[int] | None,
+            order: Sequence[int], progress: ProgressCallback | None,
+            iters: int = 3) -> tuple[Tucker, dict[str, Any]]:
+    """Its Tucker (the mode order does not matter)."""
+    dec = tucker_from_factors(src, ranks=ranks, eps=None if ranks is not None else eps,
+                              iters=iters, progress=progress)
+    given = ranks if ranks is None or isinstance(ranks, (int, np.integer)) else [
+        int(r) for r in ranks]
+    return dec, {"ranks": given, "iters": int(iters)}
+
+
+registry.register_from_factors("tt", registry.FromFactors(_tt, stored_error, ("budget",)))
+registry.register_from_factors("tucker", registry.FromFactors(_tucker, stored_error, ("iters",)))

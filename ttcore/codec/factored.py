@@ -17,10 +17,11 @@ from typing import Any, Literal
 
 import numpy as np
 
+from .. import methods as registry
 from .._validate import InsufficientMemoryError
 from ..btf.dataset import BTF
 from ..btf.factored import FactoredBTF, NotLinearError
-from ..btf.from_factors import stored_error, supported_order, tt_from_factors, tucker_from_factors
+from ..btf.from_factors import supported_order
 from ..methods import DEFAULT_EPS
 from ..progress import ProgressCallback, report, scaled
 from .measurement import time_random_access
@@ -46,8 +47,10 @@ def _check(btf: BTF, method: str, storage: str) -> FactoredBTF:
     src.check_linear(f"{method.upper()} from the factors")
     if storage not in ("float16", "float32"):
         raise ValueError(f"storage must be 'float16' or 'float32', got {storage!r}")
-    if method not in ("tt", "tucker"):
-        raise ValueError(f"method must be 'tt' or 'tucker', got {method!r}")
+    if registry.from_factors(method) is None:
+        raise ValueError(f"method must be "
+                         f"{' or '.join(map(repr, registry.from_factors_names()))}, got "
+                         f"{method!r}")
     bad = src.nonfinite_factors()
     if bad:
         raise ValueError(f"BTF {btf.name!r} has {bad} NaN or infinite factor values; nothing "
@@ -59,7 +62,7 @@ def _order(btf: BTF, method: str, eps: float | None, order: Any,
            progress: ProgressCallback | None, settings: dict[str, Any]) -> tuple[int, ...]:
     perm: Any = parse_order(order)
     if perm == "auto":
-        if method == "tucker":
+        if not registry.get(method).order_sensitive:
             perm = (0, 1, 2, 3, 4)
         else:
             if eps is None:
@@ -74,16 +77,12 @@ def _order(btf: BTF, method: str, eps: float | None, order: Any,
 def _decompose(src: FactoredBTF, method: str, eps: float | None, ranks: Any,
                perm: tuple[int, ...], iters: int, budget: Literal["adaptive", "uniform"],
                progress: ProgressCallback | None, settings: dict[str, Any]) -> Any:
-    if method == "tt":
-        if ranks is not None and not isinstance(ranks, (int, np.integer)):
-            raise ValueError(f"TT ranks are one rank cap (an int), got {ranks!r}")
-        settings.update(ranks=None if ranks is None else int(ranks), budget=budget)
-        return tt_from_factors(src, 0.0 if eps is None else eps, perm,
-                               None if ranks is None else int(ranks), progress, budget=budget)
-    settings.update(ranks=ranks if ranks is None or isinstance(ranks, (int, np.integer))
-                    else [int(r) for r in ranks], iters=int(iters))
-    return tucker_from_factors(src, ranks=ranks, eps=None if ranks is not None else eps,
-                               iters=iters, progress=progress)
+    how = registry.from_factors(method)
+    assert how is not None  # _check refused the others
+    options = {k: v for k, v in (("iters", iters), ("budget", budget)) if k in how.options}
+    dec, own = how.compress(src, eps=eps, ranks=ranks, order=perm, progress=progress, **options)
+    settings.update(own)
+    return dec
 
 
 def _peak(btf: BTF, src: FactoredBTF, peak: float | None) -> tuple[float, str]:
@@ -95,7 +94,7 @@ def _peak(btf: BTF, src: FactoredBTF, peak: float | None) -> tuple[float, str]:
     return pk, kind
 
 
-def compress_factored(btf: BTF, method: str = "tt",
+def compress_factored(btf: BTF, method: str | None = None,
                       eps: float | None = None, ranks: int | Sequence[int] | None = None,
                       order: str | Sequence[int | str] | None = None,
                       storage: Literal["float16", "float32"] = "float16",
@@ -132,6 +131,7 @@ def compress_factored(btf: BTF, method: str = "tt",
         Bad options, an unsupported order, or non-finite factors.
     """
     t_start = time.perf_counter()
+    method = registry.default().name if method is None else method
     src = _check(btf, method, storage)
     if eps is None and ranks is None:
         eps = DEFAULT_EPS
@@ -144,7 +144,9 @@ def compress_factored(btf: BTF, method: str = "tt",
     t_dec = time.perf_counter() - t0
     stored = dec.astype(np.float16 if storage == "float16" else np.float32)
     report(progress, 0.7, "measuring the stored result exactly")
-    rel = stored_error(src, stored)
+    how = registry.from_factors(method)
+    assert how is not None  # _check refused the others
+    rel = how.error(src, stored)
     report(progress, 0.75, "the data maximum (PSNR peak)")
     pk, kind = _peak(btf, src, peak)
     norm = float(dec.norm or 0.0)
@@ -187,7 +189,7 @@ def lazy_plan(btf: BTF, method: str) -> BTF | None:
         :class:`~ttcore.InsufficientMemoryError`).
     """
     src = btf.data
-    if isinstance(src, FactoredBTF) and src.linear and method in ("tt", "tucker"):
+    if isinstance(src, FactoredBTF) and src.linear and registry.from_factors(method) is not None:
         return None
     try:
         dense = np.asarray(src)
