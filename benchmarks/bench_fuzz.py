@@ -9,8 +9,9 @@ Run::
     flock /work/heavy.lock env PYTHONPATH=. python benchmarks/bench_fuzz.py --cases 3000 \\
         [--seed 1] [--limit 20] [--minutes 18] [--workdir DIR]
 
-``--minutes`` (or SIGTERM/SIGINT) stops after the case in progress and reports the cases
-that ran (``cases`` against ``cases_asked``).
+``--minutes`` stops after the case in progress and reports the cases that ran (``cases``
+against ``cases_asked``). (A signal would reach the command line's own handler inside a
+case and count as that case's failure, so the time budget is the way to stop early.)
 """
 
 from __future__ import annotations
@@ -19,7 +20,6 @@ import argparse
 import collections
 import json
 import os
-import signal
 import sys
 import tempfile
 import time
@@ -43,18 +43,13 @@ def main() -> int:
     args = p.parse_args()
     t0 = time.perf_counter()
     stop = []
-    signal.signal(signal.SIGTERM, lambda *_: stop.append("SIGTERM"))
     results: list[fuzzing.Result] = []
     with tempfile.TemporaryDirectory(dir=args.workdir) as tmp:
-        try:
-            for r in fuzzing.cases(Path(tmp), args.cases, args.seed, args.limit):
-                results.append(r)
-                if args.minutes is not None and time.perf_counter() - t0 > 60 * args.minutes:
-                    stop.append(f"--minutes {args.minutes:g}")
-                if stop:
-                    break
-        except KeyboardInterrupt:
-            stop.append("SIGINT")
+        for r in fuzzing.cases(Path(tmp), args.cases, args.seed, args.limit):
+            results.append(r)
+            if args.minutes is not None and time.perf_counter() - t0 > 60 * args.minutes:
+                stop.append(f"--minutes {args.minutes:g}")
+                break
     seconds = time.perf_counter() - t0
     per_kind: dict[str, collections.Counter[str]] = collections.defaultdict(collections.Counter)
     for r in results:
