@@ -222,3 +222,43 @@ def test_the_right_sweep_reports_a_near_zero_error_exactly():
     assert "gram32" in tt.methods  # the float32 path is the one under test
     true = float(np.linalg.norm(tt.full().astype(np.float64) - a) / np.linalg.norm(a))
     assert tt.error == pytest.approx(true, abs=3e-6)
+
+
+def test_the_ladder_never_trims_back_to_a_rank_measured_too_small():
+    # projections that say rank 5 suffices and settled residuals that refuse anything below
+    # 12: the ladder must climb to 12 and stop (trimming back to 5 each time looped forever)
+    from ttcore.linalg import truncation as trunc
+
+    s, norm2, allowance = 40, 1.0, 0.01
+    lam = np.r_[np.full(5, 0.198), np.full(35, 0.01 / 35)]
+    vec = np.eye(s)
+    tried = []
+
+    def project(v, r):
+        tried.append(r)
+        return r, lam[:r].copy()
+
+    def settle(state, r, kept):
+        return state, kept if state >= 12 else 0.5
+
+    out = trunc._ladder(np.eye(s), (lam, vec, False), s, norm2, allowance, None, "test",
+                        project, lambda state, r: r, settle)
+    assert out[1] == 12 and len(tried) < 40
+
+
+def test_bond_spectra_are_the_unfoldings_singular_values_and_predict_the_rounding():
+    from ttcore.decompositions.tt.rounding import bond_spectra, predict_rounding
+
+    tt = _train(ranks=(4, 6, 5, 3), dtype=np.float64)
+    dense = tt.full().transpose(np.argsort(tt.order)) if tt.order else tt.full()
+    spectra = bond_spectra(tt)
+    for k, lam in enumerate(spectra):
+        sv = np.linalg.svd(dense.reshape(int(np.prod(dense.shape[:k + 1])), -1),
+                           compute_uv=False)
+        np.testing.assert_allclose(lam, (sv ** 2)[:lam.size], rtol=1e-9, atol=1e-9 * sv[0] ** 2)
+    for eps in (0.05, 0.2, 0.5):
+        ranks, drift = predict_rounding(spectra, eps)
+        real = tt.round(eps)
+        assert ranks[0] == real.ranks[0]  # the first bond sees the very same spectrum
+        assert all(p >= r for p, r in zip(ranks, real.ranks, strict=True))  # never under
+        assert drift <= eps * (1 + 1e-9)

@@ -298,22 +298,26 @@ def _ladder(gram: np.ndarray, eig: tuple[np.ndarray, np.ndarray, bool], s: int, 
     if start is not None:
         start(r)
     state: Any = None
+    failed = 0  # the largest rank whose settled tail was measured over the budget
     while True:
         state = None  # free a previous attempt before the next one is built
         state, energies = project(vec, r)
         cum = np.cumsum(energies)
         kept = float(cum[-1])
         if not capped:
-            # drop trailing basis vectors the measured energies show are not needed
+            # drop trailing basis vectors the measured energies show are not needed - never
+            # down to a rank already measured too small (float32 projections and residuals
+            # can disagree near the budget: trimming back to it looped forever)
             fits = np.flatnonzero(norm2 - cum <= allowance)
-            if fits.size and fits[0] + 1 < r:
-                r = int(fits[0]) + 1
+            if fits.size and max(fits[0] + 1, failed + 1) < r:
+                r = max(int(fits[0]) + 1, failed + 1)
                 state, kept = trim(state, r), float(cum[r - 1])
         state, kept = settle(state, r, kept)
         discarded = max(0.0, norm2 - kept)
         if discarded <= allowance or capped or r >= s:
             return state, r, kept, capped and discarded > allowance, partial
         # the eigenvalues were too optimistic (rounding): grow the rank and measure again
+        failed = r
         new_r = min(s, r + max(1, r // 20))
         if max_rank is not None and new_r > max_rank:
             new_r, capped = max_rank, True

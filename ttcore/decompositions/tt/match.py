@@ -6,12 +6,19 @@ over the dense data except to measure errors, through the caller's ``measure``):
 - TT(1), the smallest TT at least as accurate as the reference: one TT-SVD just inside the
   reference's error (TT-SVD's error is exact, so this is the first feasible tolerance; a
   second, tighter one only when the stored dtype's rounding pushed it over), then a
-  bisection on the rounding tolerance (on the predicted error, confirmed by measurement).
+  bisection on the rounding tolerance (on the error predicted from the train's bond spectra,
+  then confirmed by one real rounding and one measurement).
 - TT(2), the most accurate TT within the reference's size: when TT(1)'s train is already
-  larger, a bisection on its roundings (sizes are exact). Otherwise a model of size against
-  error, ``nbytes ~ err^-p``, fitted on roundings of TT(1)'s train, gives the tolerance of a
-  TT-SVD a little larger than the budget (refitted on the TT-SVDs' own points if it fell
-  short), whose roundings are then bisected on the size.
+  larger, a bisection on its roundings. Otherwise a model of size against error,
+  ``nbytes ~ err^-p``, fitted on roundings of TT(1)'s train, gives the tolerance of a TT-SVD
+  a little larger than the budget (taken as it is when it came out just under; refitted on
+  the TT-SVDs' own points when far under), whose roundings are then bisected on the size
+  predicted from its bond spectra (a real rounding at the pick; real ones bisected only
+  when that one is still too large).
+
+The bisections run on a model (:func:`~ttcore.decompositions.tt.rounding.predict_rounding`)
+because a real rounding of a 64-texel train costs about a tenth of a TT-SVD: ten of them per
+row were most of the 3-4x one TT-SVD that the rows took.
 
 A tighter first TT-SVD with both found by rounding - the earlier way - costs a TT-SVD near
 full rank at full size (corduroy 256: 1540-1790 s a row against 150-250 s for one TT-SVD).
@@ -28,6 +35,7 @@ import numpy as np
 
 from ...methods import Matched
 from ...progress import ProgressCallback, report, scaled
+from .rounding import bond_spectra, predict_rounding
 from .svd import tt_svd
 from .train import TensorTrain
 
@@ -36,11 +44,16 @@ __all__ = ["match_train"]
 #: TT(1)'s TT-SVD runs at this share of the reference's error (room for the stored dtype).
 _TT1_MARGIN = 0.99
 #: TT(2)'s TT-SVD aims at this multiple of the reference's size (room for the size model:
-#: one too large costs less than one too small, which needs another TT-SVD).
-_TT2_OVERSHOOT = 1.4
-#: How much steeper the size-error curve of roundings is than that of TT-SVDs (about:
-#: corduroy 32 and 64, roundings at 1.5 times the error 4.6 and 4.1, TT-SVDs 2.3 and 2.5).
-_ROUNDING_SLOPE = 1.8
+#: one too large is rounded down for little, one too small needs another TT-SVD). At 1.4
+#: the 32 corduroy's TT-SVD ran at eps 0.0096 for a TT(2) at 0.017 (3.8x one TT-SVD).
+_TT2_OVERSHOOT = 1.15
+#: A TT-SVD train for TT(2) within this share of the reference's size is taken as it is;
+#: below it, another TT-SVD (refitted size model) is worth its cost.
+_TT2_ACCEPT = 0.9
+#: ``p`` of ``nbytes ~ err^-p`` for TT-SVDs before two of them are known (corduroy 32 and
+#: 64 of generator 3: 2.3 and 2.5; of the recalibrated generator, 32: 2.9 between TT(1) and
+#: TT(2); lower is the safe side: a TT-SVD too large is rounded down).
+_SVD_SLOPE = 2.5
 
 
 class _Clock:
@@ -75,7 +88,9 @@ class _Roundings:
 
     Each rounding starts from the computed rounding with the next smaller eps (far cheaper
     than from ``tt0``), asking only for the remaining part of the tolerance; ``drift`` tracks
-    the estimated distance to ``tt0``.
+    the estimated distance to ``tt0``. The searches bisect on :meth:`modelled` first - ranks
+    and drift predicted from ``tt0``'s bond spectra (one SVD sweep, then free) - and round
+    for real only at the picks.
     """
 
     def __init__(self, tt0: TensorTrain, e0: float, storage: str, target_error: float,
@@ -85,6 +100,16 @@ class _Roundings:
         self.rounded: dict[float, tuple[TensorTrain, float, float]] = {0.0: (tt0, 0.0, 0.0)}
         self.measured: dict[float, Mapping[str, float]] = {}
         self._measure, self._progress = measure, progress
+        self._spectra: list[np.ndarray] | None = None
+
+    def modelled(self, eps: float) -> tuple[int, float]:
+        """``(nbytes, predicted error)`` of the rounding at ``eps`` from the bond spectra."""
+        if self._spectra is None:
+            self._spectra = bond_spectra(self.tt0)
+        ranks, drift = predict_rounding(self._spectra, eps)
+        r = (1, *ranks, 1)
+        params = sum(r[k] * c.shape[1] * r[k + 1] for k, c in enumerate(self.tt0.cores))
+        return params * np.dtype(self.storage).itemsize, math.hypot(self.e0, drift)
 
     def rounding(self, eps: float) -> tuple[TensorTrain, float, float]:
         """``(train, rounding seconds along the chain, drift)`` at ``eps``."""
@@ -142,8 +167,11 @@ def _tt1(array: np.ndarray, order: tuple[int, ...], target_error: float, storage
         room = math.sqrt(max(0.0, target_error ** 2 - e0 ** 2)) * 1.5
         good = 0.0
         if room > 0:
-            good, _ = _bisect_eps(0.0, room, lambda e: ladder.predicted(e) <= target_error,
+            good, _ = _bisect_eps(0.0, room, lambda e: ladder.modelled(e)[1] <= target_error,
                                   steps, room / 1000)
+            if good > 0 and ladder.predicted(good) > target_error:  # the model was optimistic
+                good, _ = _bisect_eps(0.0, good, lambda e: ladder.predicted(e) <= target_error,
+                                      4, room / 1000)
         if good > 0 and not ladder.accurate(good):  # the prediction was optimistic
             _bisect_eps(0.0, good, ladder.accurate, 3, room / 1000)
         ok = [e for e in ladder.measured if ladder.accurate(e)]
@@ -169,6 +197,44 @@ def _size_slope(a: tuple[float, int], b: tuple[float, int], lo: float = 1.0,
     return min(hi, max(lo, math.log(n_a / n_b) / math.log(e_b / e_a)))
 
 
+def _fit_size(ladder: _Roundings, target_nbytes: int, steps: int) -> float:
+    """The smallest rounding eps whose real rounding fits ``target_nbytes`` (the train at 0
+    does not), to 2 % of the size: a first pick from the modelled sizes (free), then
+    regula falsi on ``log nbytes`` against ``log eps`` between real roundings.
+
+    The model overstates sizes (a truncation shrinks the later bonds' spectra: the 32
+    corduroy's third bond, 144 modelled against 93 real), so its pick fits, a little loose.
+    """
+    floor = max(ladder.e0, 1e-6 * ladder.target) / 10
+    good = max(2 * ladder.target, ladder.e0)
+    while ladder.modelled(good)[0] > target_nbytes and good < 0.5:
+        good *= 2
+    e, _ = _bisect_eps(good, 0.0, lambda e: ladder.modelled(e)[0] <= target_nbytes, steps,
+                       floor)
+    bad = 0.0
+    for _ in range(steps):
+        n = ladder.nbytes(e)
+        if n <= target_nbytes:
+            good = e
+            if n >= 0.98 * target_nbytes:
+                break
+        else:
+            bad = e
+        if good <= max(bad, floor) * 1.01:
+            break
+        lo = max(bad, floor)
+        n_lo, n_hi = ladder.nbytes(lo) if bad else None, ladder.nbytes(good)
+        if n_lo is None or n_lo <= n_hi:  # no real point below yet: halve the distance
+            e = math.sqrt(lo * good) if bad else good / 1.25
+            continue
+        t = math.log(n_lo / target_nbytes) / math.log(n_lo / n_hi)
+        e = lo * (good / lo) ** min(0.9, max(0.1, t))
+    if ladder.nbytes(good) > target_nbytes:  # even the model's bracket end was too large
+        good, _ = _bisect_eps(2 * good + 0.5, good, lambda e: ladder.nbytes(e) <= target_nbytes,
+                              steps, floor)
+    return good
+
+
 def _tt2(array: np.ndarray, order: tuple[int, ...], first: _Roundings, eps_first: float,
          target_nbytes: int, progress: ProgressCallback | None, steps: int
          ) -> tuple[_Roundings, float, dict[str, Any]]:
@@ -176,14 +242,11 @@ def _tt2(array: np.ndarray, order: tuple[int, ...], first: _Roundings, eps_first
     clock = _Clock()
     ladder, eps_svd, runs, t_svd, c_svd = first, eps_first, 0, 0.0, 0.0
     if first.nbytes(0.0) <= target_nbytes:
-        # the size model: first TT(1)'s train and its rounding at 1.5 times its error,
-        # whose slope is about twice the TT-SVDs' (a rounding cuts an already truncated
-        # spectrum; _ROUNDING_SLOPE), then the last two TT-SVDs
-        tight = (first.e0, first.nbytes(0.0))
-        e = first.e0 * math.sqrt(1.25)
-        loose = (first.predicted(e), first.nbytes(e))
-        p = _size_slope(tight, loose, 2.0, 8.0) / _ROUNDING_SLOPE
-        while ladder.nbytes(0.0) <= target_nbytes and runs < 3 and ladder.e0 > 0:
+        # the size model nbytes ~ err^-p through TT(1)'s train with a prior slope, then
+        # through the last two TT-SVDs
+        tight, loose, p = (first.e0, first.nbytes(0.0)), None, _SVD_SLOPE
+        while runs < 3 and ladder.e0 > 0 and (
+                runs == 0 or ladder.nbytes(0.0) < _TT2_ACCEPT * target_nbytes):
             want = _TT2_OVERSHOOT * target_nbytes
             eps_svd = min(0.99 * tight[0], tight[0] * (tight[1] / want) ** (1.0 / p))
             tt, e, (t, c) = _svd(array, order, eps_svd, progress, 0.45 + 0.1 * runs,
@@ -193,11 +256,9 @@ def _tt2(array: np.ndarray, order: tuple[int, ...], first: _Roundings, eps_first
             tight, loose = (e, ladder.nbytes(0.0)), tight
             p = _size_slope(tight, loose)
     report(progress, 0.6, "searching TT(2): best PSNR at the reference's size")
-    hi = max(2 * first.target, ladder.e0)
-    while ladder.nbytes(hi) > target_nbytes and hi < 0.5:
-        hi *= 2
-    floor = max(ladder.e0, 1e-6 * first.target) / 10
-    eps2, _ = _bisect_eps(hi, 0.0, lambda e: ladder.nbytes(e) <= target_nbytes, steps, floor)
+    eps2 = 0.0  # the train itself, when it fits
+    if ladder.nbytes(0.0) > target_nbytes:
+        eps2 = _fit_size(ladder, target_nbytes, steps)
     ladder.errors(eps2)
     wall, cpu = clock.lap()
     return ladder, eps2, {"eps_svd": eps_svd, "t_svd_s": t_svd, "t_svd_cpu_s": c_svd,

@@ -18,7 +18,8 @@ from ...progress import ProgressCallback, report
 if TYPE_CHECKING:
     from .train import TensorTrain
 
-__all__ = ["Budget", "check_budget", "round_train", "step_allowance"]
+__all__ = ["Budget", "bond_spectra", "check_budget", "predict_rounding", "round_train",
+           "step_allowance"]
 
 Budget = Literal["adaptive", "uniform"]
 
@@ -46,6 +47,52 @@ def step_allowance(total: float, spent: float, step: int, n_steps: int, budget: 
     return max(0.0, total - spent) / (n_steps - step)
 
 
+def _orthogonalize_right(cores: list[np.ndarray]) -> None:
+    """Right-to-left QR sweep in place: cores 1..N-1 right-orthonormal, the norm in core 0."""
+    for k in range(len(cores) - 1, 0, -1):
+        r, n, s = cores[k].shape
+        q, rr = np.linalg.qr(cores[k].reshape(r, n * s).T)
+        cores[k] = q.T.reshape(-1, n, s)
+        cores[k - 1] = np.tensordot(cores[k - 1], rr.T, axes=(2, 0))
+
+
+def bond_spectra(tt: TensorTrain) -> list[np.ndarray]:
+    """Squared singular values (float64, descending) of ``tt``'s unfolding at every bond.
+
+    The canonical form's (a QR sweep, then an untruncated SVD sweep): exactly the spectra a
+    rounding's first step sees, and close to what its later steps see (a truncation only
+    shrinks them), so :func:`predict_rounding` tells a rounding's ranks without running it.
+    """
+    cores = [c.astype(np.float64) for c in tt._fcores]
+    _orthogonalize_right(cores)
+    out = []
+    for k in range(len(cores) - 1):
+        r, n, s = cores[k].shape
+        q, rr = np.linalg.qr(cores[k].reshape(r * n, s))  # the SVD of the small R only
+        u, sv, vt = np.linalg.svd(rr)
+        out.append(sv ** 2)
+        cores[k] = (q @ u).reshape(r, n, -1)
+        cores[k + 1] = np.tensordot(sv[:, None] * vt, cores[k + 1], axes=(1, 0))
+    return out
+
+
+def predict_rounding(spectra: list[np.ndarray], eps: float, budget: Budget = "adaptive"
+                     ) -> tuple[tuple[int, ...], float]:
+    """The ranks and the relative error (against the train) of ``round(eps)`` predicted from
+    :func:`bond_spectra`: each bond keeps the fewest singular values whose tail fits its
+    allowance (the same budget rule as the rounding)."""
+    norm2 = float(spectra[0].sum()) if spectra else 0.0
+    total, spent, ranks = eps * eps * norm2, 0.0, []
+    for k, lam in enumerate(spectra):
+        allowance = step_allowance(total, spent, k, len(spectra), budget)
+        tail = np.maximum(lam.sum() - np.cumsum(lam), 0.0)  # tail[r-1]: discarded at rank r
+        fits = np.flatnonzero(tail <= allowance)
+        r = max(1, int(fits[0]) + 1 if fits.size else lam.size)
+        spent += float(tail[r - 1])
+        ranks.append(r)
+    return tuple(ranks), math.sqrt(spent / norm2) if norm2 > 0 else 0.0
+
+
 def round_train(tt: TensorTrain, eps: float | None, max_rank: int | None, budget: Budget,
                 relative_to: Literal["self", "original"],
                 progress: ProgressCallback | None) -> tuple[list[np.ndarray], dict[str, Any]]:
@@ -57,13 +104,8 @@ def round_train(tt: TensorTrain, eps: float | None, max_rank: int | None, budget
     budget = check_budget(budget)
     cores = [c.astype(np.float64) for c in tt._fcores]
     n_cores = len(cores)
-    # right-to-left orthogonalisation
-    for k in range(n_cores - 1, 0, -1):
-        r, n, s = cores[k].shape
-        q, rr = np.linalg.qr(cores[k].reshape(r, n * s).T)
-        cores[k] = q.T.reshape(-1, n, s)
-        cores[k - 1] = np.tensordot(cores[k - 1], rr.T, axes=(2, 0))
-        report(progress, 0.3 * (n_cores - k) / n_cores, "TT rounding: orthogonalising")
+    report(progress, 0.0, "TT rounding: orthogonalising")
+    _orthogonalize_right(cores)
     norm2 = sq_norm(cores[0])
     # what this TT (as stored, storage cast included) is known to be away from the original
     base = None if tt.error is None else tt.error + tt.storage_error
