@@ -61,31 +61,20 @@ def listed_methods() -> tuple[Any, ...]:
     return ttcore.methods.all_methods()
 
 
-#: The modes a scene frame groups its decoding by (colour fibres at shared view and light).
-SCENE_MODES = ("c", "v", "l")
+def order_note(order: tuple[str, ...] | list[str]) -> str:
+    """What a mode order changes, said before anything runs.
 
-
-def order_note(order: tuple[str, ...] | list[str]) -> tuple[bool, str]:
-    """What a mode order costs a scene frame, before anything runs: ``(fast, text)``.
-
-    A scene frame asks for the colour fibres of many texels at a few (view, light) pairs
-    (``ttcore.render`` decodes them through ``Decomposition.grouped_fibers``). An
-    order-dependent decomposition answers them from one cached product of its cores when
-    c, v and l sit together at one end of the order (``ttcore.render.prepare``); otherwise
-    every query multiplies the whole chain. The note says which (issue #21 is to make
-    every order fast; until then the app says so before a run).
+    A TT's ranks, so its size and its random-access time (T_R), depend on the order, which
+    only the run tells. Scene frames cost about the same in every order: they ask for the
+    colour fibres of many texels at a few (view, light) pairs, and a tensor train answers
+    them from the two cached sides of one bond (``Decomposition.prepare_grouped``, the split
+    kernel; ``benchmarks/bench_scene.py`` times x,y,c,v,l against l,x,y,c,v).
     """
-    names = [str(o) for o in order]
-    pos = sorted(names.index(a) for a in SCENE_MODES if a in names)
-    n = len(names)
-    fast = pos in ([0, 1, 2], [n - 3, n - 2, n - 1])
-    text = ",".join(names)
-    if fast:
-        return True, (f"Order {text}: c, v, l together at one end, so scene frames reuse one "
-                      "product of the other cores (fast).")
-    return False, (f"Order {text}: c, v, l are not together at one end, so every texel of a "
-                   "scene frame multiplies the whole chain: expect frames several times "
-                   "slower than with x,y,c,v,l (the table shows size and T_R after the run).")
+    text = ",".join(str(o) for o in order)
+    paper = " (the paper's)" if tuple(str(o) for o in order) == AXES else ""
+    return (f"Order {text}{paper}: the ranks, so size and T_R, depend on the order (the table "
+            "shows them after the run); scene frames decode from two cached halves of the "
+            "train in any order.")
 
 
 def matchable(name: str) -> bool:

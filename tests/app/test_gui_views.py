@@ -250,9 +250,9 @@ def test_charts_name_each_result_once_and_export_at_300_dpi(qtbot, loaded, tmp_p
     w.compression.set_order(list("lxycv"))
     run(qtbot, w, ["tt"])
     ax_r, ax_s = w.charts.ax_ranks, w.charts.ax_speed
-    for ax in (ax_r, ax_s):
-        labels = [t.get_text() for t in ax.get_legend().get_texts()]
-        assert len(labels) == 3 and len(set(labels)) == 3, labels
+    labels = [t.get_text() for t in ax_s.get_legend().get_texts()]
+    assert len(labels) == 3 and len(set(labels)) == 3, labels
+    assert ax_r.get_legend() is None  # one legend for both charts: a result's one colour
     colours = {tuple(ln.get_color()) if not isinstance(ln.get_color(), str) else ln.get_color()
                for ln in ax_r.get_lines()}
     assert len(colours) == 3  # one colour per result
@@ -348,6 +348,9 @@ def test_switching_meshes_in_scene_mode_shows_no_old_picture(qtbot, loaded, monk
     qtbot.waitUntil(held.entered.is_set, timeout=TIMEOUT)
     assert vp.scene.texture_image("original") is None  # not the plane's atlas on a sphere
     assert vp.scene.stale
+    # the per-texel maps are the pickers' slice's: a scene frame does not replace them, so
+    # they are not marked as being updated (they stayed so for good)
+    assert "spatial" not in w.error_maps.stale
     with qtbot.waitSignal(w.frame_shown, timeout=TIMEOUT):
         held.release.set()
     qtbot.waitUntil(lambda: not w.display.frame_task.busy, timeout=TIMEOUT)

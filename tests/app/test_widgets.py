@@ -200,16 +200,17 @@ def test_the_order_box_moves_modes_and_explains_the_cost_of_an_order(qtbot):
 
     box = OrderBox()
     qtbot.addWidget(box)
-    assert "fast" in box.cost_note.text()
+    assert box.cost_note.text().startswith("Order x,y,c,v,l (the paper's): ")
     box.list.setCurrentRow(4)  # l
     for _ in range(4):
         qtbot.mouseClick(box.earlier, Qt.MouseButton.LeftButton)
     assert box.order() == tuple("lxycv")
-    assert "slower" in box.cost_note.text() and "l,x,y,c,v" in box.cost_note.text()
+    note = box.cost_note.text()
+    assert note.startswith("Order l,x,y,c,v: ") and "size and T_R" in note
+    assert "in any order" in note  # frames: the split kernel, no order is slow
     qtbot.mouseClick(box.later, Qt.MouseButton.LeftButton)
     assert box.order() == tuple("xlycv")
-    box.set_order(list("vlcxy"))  # c, v, l together at the front
-    assert "fast" in box.cost_note.text()
+    assert box.cost_note.text().startswith("Order x,l,y,c,v: ")
     box.auto.setChecked(True)
     assert not box.earlier.isEnabled() and "Automatic" in box.cost_note.text()
 
@@ -396,3 +397,20 @@ def test_the_charts_keep_a_readable_size_in_a_small_window(qtbot, tmp_path):
     w.canvas.draw()
     w.grab().save(str(tmp_path / "charts.png"))
     assert _overlaps(w.figure) == []
+
+
+@pytest.mark.parametrize("width", [110, 160, 300])
+def test_the_picker_title_fits_its_width_and_always_names_picker_and_direction(qtbot, width):
+    from ttbtf_app.gui.pickers import DirectionPicker
+
+    p = DirectionPicker("Light", bonn81())
+    qtbot.addWidget(p)
+    p.resize(width, width + 20)
+    p.show()
+    qtbot.waitExposed(p)
+    p.set_index(30)
+    text = p.title_text()
+    assert text.startswith("Light") and "#30" in text
+    assert p.fontMetrics().horizontalAdvance(text) <= p.width() - 4
+    if width >= 300:
+        assert "\u03b8 45\u00b0" in text

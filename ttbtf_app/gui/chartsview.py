@@ -28,7 +28,7 @@ __all__ = ["ChartsWidget"]
 
 CM = 1 / 2.54
 #: The charts' smallest size in pixels (width, height).
-MIN_CANVAS = (860, 300)
+MIN_CANVAS = (640, 240)
 
 
 class ChartsWidget(QWidget):
@@ -90,6 +90,11 @@ class ChartsWidget(QWidget):
         charts.rank_profile(self.ax_ranks, self._records)
         charts.speed_accuracy(self.ax_speed, self._records, x=self.x_axis.currentData(),
                               highlight=self._highlight, per_result=True)
+        # one legend names each result once (the speed chart's): a result has one colour in
+        # both charts, and the rank chart's own legend took the width its data needs
+        legend = self.ax_ranks.get_legend()
+        if legend is not None and self.ax_speed.get_legend() is not None:
+            legend.remove()
         self.canvas.draw_idle()
 
     def export_size(self) -> tuple[float, float]:

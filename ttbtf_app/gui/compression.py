@@ -149,8 +149,8 @@ class OrderBox(QGroupBox):
         ol.addLayout(row)
         self.cost_note = QLabel()
         self.cost_note.setWordWrap(True)
-        self.cost_note.setToolTip("What this order costs a scene frame of an order-dependent "
-                                  "method, known before the run")
+        self.cost_note.setToolTip("What the mode order changes for an order-dependent "
+                                  "method")
         ol.addWidget(self.cost_note)
         self.changed.connect(self._explain)
         self.earlier.clicked.connect(lambda: self.move_mode(-1))
@@ -191,9 +191,8 @@ class OrderBox(QGroupBox):
                                    "parameters; the table shows the one it used.")
             self.cost_note.setStyleSheet("")
             return
-        fast, text = ses.order_note(self.order())
-        self.cost_note.setText(text)
-        self.cost_note.setStyleSheet("" if fast else "color: #b26a00")
+        self.cost_note.setText(ses.order_note(self.order()))
+        self.cost_note.setStyleSheet("")
 
     def _auto(self, on: bool) -> None:
         for w in (self.list, self.earlier, self.later, self.default):
@@ -265,10 +264,10 @@ class CompressionPanel(QWidget):
         self.half.setChecked(True)
         self.half.setToolTip("Store coefficients as float16 (as the paper counts sizes)")
         lay.addWidget(self.half)
+        # the window places Run outside the scrolled settings, so it is always in sight
         self.run = QPushButton("Run")
         self.run.setToolTip("Queue one compression job per chosen method (Ctrl+R)")
         self.run.clicked.connect(self.run_requested)
-        lay.addWidget(self.run)
         lay.addStretch(1)
         self.set_eps(ttcore.methods.DEFAULT_EPS)
         self.set_methods(self.method_checks)

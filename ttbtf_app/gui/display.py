@@ -180,11 +180,14 @@ class Display(QObject):
         self._mark_stale()
         self.frame_task.request(lambda _stale: frames.slice_frame(*args), self._show_frame)
 
-    def _mark_stale(self) -> None:
+    def _mark_stale(self, spatial: bool = True) -> None:
+        """The pictures are being replaced, and the per-texel error maps too when a slice
+        is coming (scene frames make none: the maps shown stay those of their note's slice,
+        also when a slice still on its way is superseded by a scene frame)."""
         if not self.scene.stale:
             self.scene.set_stale(True)
             self.scene.render()
-        self.error_maps.mark_stale("spatial")
+        self.error_maps.mark_stale("spatial", spatial)
 
     def _show_frame(self, frame: Frame) -> None:
         if self.closed or self.scene.scene_mode:
@@ -192,7 +195,7 @@ class Display(QObject):
         self._upload(frame)
         cur = {m: e for m, e in frame.errors.items()}
         v, l = frame.v, frame.l  # noqa: E741
-        self.error_maps.set_spatial(cur, f"view {v}, light {l}")
+        self.error_maps.set_spatial(cur, f"the slice at view {v}, light {l}")
         self.frame_shown.emit()
 
     def request_scene_frame(self) -> None:
@@ -221,7 +224,7 @@ class Display(QObject):
         renderer = self._scene_renderer
         args = (mesh, key, sources, camera, light, ds.views, ds.lights, ds.encoding, ds.peak,
                 options, self.shared)
-        self._mark_stale()
+        self._mark_stale(spatial=False)  # the per-texel maps stay the pickers' slice's
         self.frame_task.request(lambda stale: renderer.frame(*args, stale=stale),
                                 self._show_scene_frame)
 
@@ -292,7 +295,8 @@ class Display(QObject):
             az, el = self.viewports.light()
             opts = self.viewports.scene_options()
             what = (f"Scene: light az {az:.0f}\u00b0, el {el:.0f}\u00b0, fill "
-                    f"{100 * opts.fill:.0f}%\n{opts.mode} directions, {frame.ms:.0f} ms")
+                    f"{100 * opts.fill:.0f}%\n{opts.mode} directions; the whole frame "
+                    f"(plan, every viewport, errors) {frame.ms:.0f} ms")
         else:
             what = (f"Slice at view {_direction(ds.views, int(frame.v or 0))}\n"
                     f"light {_direction(ds.lights, int(frame.l or 0))}")

@@ -162,9 +162,15 @@ class ErrorMapsWidget(QWidget):
         self.stale.discard("angular")
         self.redraw()
 
-    def mark_stale(self, what: str) -> None:
-        """Newer ``"spatial"`` or ``"angular"`` maps are on their way."""
-        self.stale.add(what)
+    def mark_stale(self, what: str, stale: bool = True) -> None:
+        """Newer ``"spatial"`` or ``"angular"`` maps are on their way (``stale=False``: none
+        are any more, the shown ones stand for what their notes say)."""
+        if stale == (what in self.stale):
+            return
+        if stale:
+            self.stale.add(what)
+        else:
+            self.stale.discard(what)
         self.redraw()
 
     def set_busy(self, fraction: float | None, message: str = "") -> None:

@@ -85,6 +85,17 @@ class DirectionPicker(QWidget):
             self.update()
             self.changed.emit(index)
 
+    def title_text(self) -> str:
+        """The line above the disk: the chosen direction, shorter where the widget is narrow
+        (never clipped at both ends)."""
+        t, ph = self._dirs.theta[self._index], self._dirs.phi[self._index]
+        fm = self.fontMetrics()
+        for text in (f"{self._title}  #{self._index}  \u03b8 {t:.0f}\u00b0  \u03c6 {ph:.0f}\u00b0",
+                     f"{self._title} #{self._index} \u03b8{t:.0f}\u00b0 \u03c6{ph:.0f}\u00b0"):
+            if fm.horizontalAdvance(text) <= self.width() - 4:
+                return text
+        return f"{self._title} #{self._index}"
+
     def mirror_index(self) -> int:
         return int(self._dirs.mirror(self._index))
 
@@ -150,10 +161,8 @@ class DirectionPicker(QWidget):
         p.setRenderHint(QPainter.RenderHint.Antialiasing)
         pal = self.palette()
         centre, radius = self._disk()
-        t, ph = self._dirs.theta[self._index], self._dirs.phi[self._index]
         p.setPen(pal.windowText().color())
-        p.drawText(QRectF(0, 0, self.width(), 16), Qt.AlignmentFlag.AlignCenter,
-                   f"{self._title}  #{self._index}  \u03b8 {t:.0f}\u00b0  \u03c6 {ph:.0f}\u00b0")
+        p.drawText(QRectF(0, 0, self.width(), 16), Qt.AlignmentFlag.AlignCenter, self.title_text())
         p.setBrush(QColor(245, 245, 240))
         p.setPen(QPen(QColor(120, 120, 120), 1))
         p.drawEllipse(centre, radius, radius)

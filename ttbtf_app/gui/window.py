@@ -24,6 +24,7 @@ from qtpy.QtWidgets import (
     QSplitter,
     QStyle,
     QTabWidget,
+    QVBoxLayout,
     QWidget,
 )
 
@@ -140,8 +141,12 @@ class MainWindow(QMainWindow):
         pl.setAlignment(Qt.AlignmentFlag.AlignTop)
         self._dock("Directions", pick, Qt.DockWidgetArea.LeftDockWidgetArea)
         self.compression = CompressionPanel()
-        self._dock("Compression", _scrolled(self.compression),
-                   Qt.DockWidgetArea.RightDockWidgetArea)
+        comp = QWidget()  # the settings scroll; Run stays in sight below them
+        cl = QVBoxLayout(comp)
+        cl.setContentsMargins(0, 0, 0, 0)
+        cl.addWidget(_scrolled(self.compression), 1)
+        cl.addWidget(self.compression.run)
+        self._dock("Compression", comp, Qt.DockWidgetArea.RightDockWidgetArea)
         c = self.controller
         self.jobs_panel = JobsPanel(c.jobs, others=(c.loader,))
         self._dock("Jobs", self.jobs_panel, Qt.DockWidgetArea.RightDockWidgetArea)
