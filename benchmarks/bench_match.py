@@ -22,7 +22,12 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
+# One BLAS thread for every timing, as bench_tt.py: on the loaded 2-core machine OpenBLAS's
+# two threads made TT(2)'s row 6.6x one TT-SVD in CPU time (spinning), 2.2x with one.
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
