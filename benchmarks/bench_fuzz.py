@@ -9,7 +9,7 @@ Run::
     flock /work/heavy.lock env PYTHONPATH=. python benchmarks/bench_fuzz.py --cases 3000 \\
         [--seed 1] [--limit 20] [--minutes 18] [--workdir DIR]
 
-``--minutes`` stops after the case in progress and reports the cases that ran (``cases``
+``--minutes`` (or ``--until``) stops after the case in progress and reports the cases that ran (``cases``
 against ``cases_asked``). (A signal would reach the command line's own handler inside a
 case and count as that case's failure, so the time budget is the way to stop early.)
 """
@@ -39,6 +39,9 @@ def main() -> int:
                    help="seconds a case may take before it counts as a hang")
     p.add_argument("--minutes", type=float, default=None,
                    help="stop after this many minutes and report the cases that ran")
+    p.add_argument("--until", type=float, default=None, metavar="EPOCH",
+                   help="stop at this wall-clock time (seconds since the epoch, e.g. "
+                   "$(date -d 07:15 +%%s)): for a run that waits for a lock")
     p.add_argument("--workdir", type=Path, default=None)
     args = p.parse_args()
     t0 = time.perf_counter()
@@ -49,6 +52,9 @@ def main() -> int:
             results.append(r)
             if args.minutes is not None and time.perf_counter() - t0 > 60 * args.minutes:
                 stop.append(f"--minutes {args.minutes:g}")
+            if args.until is not None and time.time() > args.until:
+                stop.append(f"--until {time.strftime('%H:%M:%S', time.gmtime(args.until))} UTC")
+            if stop:
                 break
     seconds = time.perf_counter() - t0
     per_kind: dict[str, collections.Counter[str]] = collections.defaultdict(collections.Counter)
