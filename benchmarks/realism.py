@@ -161,23 +161,27 @@ def _paper_ranks(name: str, size: int) -> tuple[int, ...]:
         max(1, round(r * size / 256)) if k < 2 else r for k, r in enumerate(row.ranks))
 
 
-def explore(names: list[str], size: int, data: Path, registrations: list[float]) -> None:
-    """N-SVD at the paper's ranks with the camera's view registration jitter set to each
-    value (not the calibrated camera: a candidate for the next calibration step)."""
+def explore(names: list[str], size: int, data: Path, knob: str, values: list[float]) -> None:
+    """N-SVD at the paper's ranks with one of a material's whole-tensor knobs (``drape`` or
+    ``registration``, see :class:`ttcore.btf.synthetic.Tuning`) set to each value, the rest
+    of its calibrated tuning kept: how the calibration chose them."""
     from ttcore.btf import BTF, bonn81
 
+    mats = importlib.import_module("ttcore.btf.synthetic._materials").MATERIALS
     for name in names:
-        for reg in registrations:
-            cam = dataclasses.replace(synth.CAMERA, registration=reg)
-            btf = BTF(data=synth._generate(name, size, 0, camera=cam), views=bonn81(),
+        for value in values:
+            tuning = dataclasses.replace(mats[name].tuning, **{knob: value})
+            btf = BTF(data=synth._generate(name, size, 0, tuning=tuning), views=bonn81(),
                       lights=bonn81(), encoding="srgb8", name=name)
             ranks = _paper_ranks(name, size)
+            t0 = time.perf_counter()
             m = codec.compress(btf, "tucker", ranks=ranks).metrics
-            _merge(data / "explore.json", f"{name}@{size}@reg{reg:g}",
-                   {"size": size, "registration": reg, "ranks": list(ranks), "psnr": m["psnr"],
-                    "paper": synth.analogue(name).psnr, **_context(name)})
-            print(f"{name:20s} size {size} registration {reg:g}: N-SVD {ranks} "
-                  f"{m['psnr']:.2f} dB (paper {synth.analogue(name).psnr:.2f})", flush=True)
+            _merge(data / "explore.json", f"{name}@{size}@{knob}{value:g}",
+                   {"size": size, "knob": knob, "value": value, "ranks": list(ranks),
+                    "psnr": m["psnr"], "paper": synth.analogue(name).psnr,
+                    "t_nsvd_s": time.perf_counter() - t0, **_context(name)})
+            print(f"{name:20s} size {size} {knob} {value:g}: N-SVD {ranks} {m['psnr']:.2f} dB "
+                  f"(paper {synth.analogue(name).psnr:.2f})", flush=True)
 
 
 def nsvd(names: list[str], size: int, data: Path) -> None:
@@ -333,7 +337,7 @@ def report(data: Path, out_md: Path, out_png: Path) -> None:
               "nice -n 19 env PYTHONPATH=. python benchmarks/realism.py nsvd --size 64  "
               "# and --size 128: indicators",
               "PYTHONPATH=. python benchmarks/realism.py explore --size 64 --materials "
-              "embossed_wallpaper --registration 4,8",
+              "corduroy --knob drape --values 0,0.015",
               "flock /work/heavy.lock env PYTHONPATH=. python benchmarks/realism.py nsvd",
               "PYTHONPATH=. python benchmarks/realism.py report",
               "PYTHONPATH=. python docs/make_contact_sheet.py", "```", ""]
@@ -343,29 +347,38 @@ def report(data: Path, out_md: Path, out_png: Path) -> None:
 
 
 def _explore_lines(data: Path) -> list[str]:
-    """N-SVD with view registration jitter (``explore`` step): a candidate next step."""
+    """Measurements of a knob away from its calibrated value (``explore``) and the one-off
+    full-size checks (docs/realism/checks.json), where made with today's generator."""
     rows = []
     for k, e in sorted(_load(data / "explore.json").items()):
         name = k.split("@")[0]
-        calibrated = {**e, "camera": {**e["camera"], "registration": synth.CAMERA.registration}}
-        if _current(name, calibrated):
-            rows.append(f"| {name} (size {e['size']}) | {e['registration']:g} | "
+        base = {**e, "tuning": {**e["tuning"], e["knob"]: _tuning(name)[e["knob"]]}}
+        if _current(name, base):
+            rows.append(f"| {name} | {e['size']} | {e['knob']} {e['value']:g} | "
                         f"{', '.join(map(str, e['ranks']))} | {e['psnr']:.2f} | "
-                        f"{e['paper']:.2f} |")
+                        f"{e['paper']:.2f} | {e['load'][0]:.1f} |")
+    for e in _load(data / "checks.json").get("checks", []):
+        rows.append(f"| {e['material']} | {e['size']} | {e['variant']} | "
+                    f"{', '.join(map(str, e['ranks']))} | {e['psnr']:.2f} | {e['paper']:.2f} | "
+                    f"{e['load']:.1f} |")
     if not rows:
         return []
-    return ["", "### Candidate next step: views registered imperfectly", "",
-            "At reduced size the calibrated stand-ins are far easier for N-SVD than the paper's "
-            "materials (rows above), while view 0 is on target. The views of a real "
-            "measurement are rectified and registered to each other imperfectly (how well "
-            "UBO2003's are is not recorded in the project's BTF facts: to be checked on a real "
-            "material); the camera's `registration` (standard deviation of each view's random "
-            "offset from view 0, in texels at 256; 0 in the calibrated camera) models that "
-            "and makes the view mode harder without changing view 0 at all. N-SVD at the "
-            "analogue's paper ranks (texel ranks scaled) with it set (registration 0 is the "
-            "row of the same size above):", "",
-            "| material | registration (texels at 256) | ranks | N-SVD PSNR (dB) | paper (dB) |",
-            "|---|---|---|---|---|", *rows]
+    return ["", "### The whole-tensor knobs away from their calibrated values", "",
+            "View 0 holds far less redundancy than the whole tensor, and the calibrated view 0 "
+            "left the whole materials 1.3 to 9 dB too easy for N-SVD at reduced size "
+            "(generator version 5). Two things a real measurement has and the generator "
+            "lacked, both invisible (registration) or nearly so (drape) at view 0: a sample "
+            "that does not lie flat (`drape`, tile units: rectified to the base plane, its "
+            "undulation shows as parallax that varies across the sample) and views "
+            "registered imperfectly to view 0 (`registration`, texels at 256). N-SVD at the "
+            "analogue's paper ranks (texel ranks scaled at reduced size) with one knob "
+            "changed; the full-size rows are one-off checks (docs/realism/checks.json, "
+            "measured by a scratch script on the same renderer, before the knob became a "
+            "tuning field). Registration costs far more at full size than at 64 texels "
+            "(the detail it moves survives the camera's blur at 256), so the 64-texel "
+            "indicator is biased for it.", "",
+            "| material | size | variant | ranks | N-SVD PSNR (dB) | paper (dB) | load |",
+            "|---|---|---|---|---|---|---|", *rows]
 
 
 def _ablation_lines(data: Path) -> list[str]:
@@ -382,7 +395,9 @@ def _ablation_lines(data: Path) -> list[str]:
              "levels). The materials' tunings lower the per-texel random variation (`grain`), "
              "the relief or the specular share where one material's light spectrum was too "
              "flat, and add sub-surface scattering (`translucency`, `scatter`) for the fabrics, "
-             "which softens shadow edges as real fibres do.", "",
+             "which softens shadow edges as real fibres do. The whole-tensor knobs (`drape`, "
+             "`registration`) come after view 0 was calibrated; the drape also moves view 0 "
+             "a little (broad shading and shadows), the registration not at all.", "",
              "| material | variant | light r1 | light r16 | x r64 | TT 27 dB (ranks) |",
              "|---|---|---|---|---|---|"]
     for n, e in ab.items():
@@ -396,8 +411,9 @@ def _ablation_lines(data: Path) -> list[str]:
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("step", choices=("view0", "ablation", "nsvd", "explore", "report"))
-    ap.add_argument("--registration", default="0,2,4",
-                    help="explore: view registration jitters (texels at 256) to try")
+    ap.add_argument("--knob", choices=("drape", "registration"), default="registration",
+                    help="explore: the tuning field to vary")
+    ap.add_argument("--values", default="0,2,4", help="explore: its values, comma-separated")
     ap.add_argument("--materials", default=None, help="comma-separated (default: all six)")
     ap.add_argument("--size", type=int, default=256)
     ap.add_argument("--data", type=Path, default=DATA)
@@ -412,7 +428,7 @@ def main(argv: list[str] | None = None) -> None:
     elif args.step == "nsvd":
         nsvd(names, args.size, args.data)
     elif args.step == "explore":
-        explore(names, args.size, args.data, [float(r) for r in args.registration.split(",")])
+        explore(names, args.size, args.data, args.knob, [float(v) for v in args.values.split(",")])
     else:
         report(args.data, args.out, args.plot)
 

@@ -3,6 +3,7 @@ specular, colour), the camera model, the calibration bands and the on-disk cache
 
 from __future__ import annotations
 
+import dataclasses
 import importlib
 import os
 
@@ -16,6 +17,7 @@ from ttcore.btf import BTF, bonn81, cache, default, materials, synthetic
 synth = importlib.import_module("ttcore.btf.synthetic")
 camera = importlib.import_module("ttcore.btf.synthetic._camera")
 cal = importlib.import_module("ttcore.btf.synthetic.calibration")
+MATS = importlib.import_module("ttcore.btf.synthetic._materials").MATERIALS
 
 N = 32  # texels per side for the realism tests: every material has >= 1 texel of relief here
 DIRS = bonn81()
@@ -201,8 +203,11 @@ def test_parallax_shifts_features_against_the_view_azimuth(name):
     # appear displaced by height * tan(75) away from the viewer's azimuth (at 64 texels
     # the lowest relief, the wallpaper's, shifts by about 2.6 texels; at most
     # relief * 64 * tan(75) < 12 for any material)
-    # (no specular lobe, whose highlights move with the view on their own)
-    a = render(name, [V_NORMAL, GRAZING_X, GRAZING_Y], [L_FRONT], size=64, specular=False)
+    # (no specular lobe, whose highlights move with the view on their own; the sample
+    # registered and lying flat, so only the relief's own parallax moves the features)
+    flat = dataclasses.replace(MATS[name].tuning, drape=0.0, registration=0.0)
+    a = render(name, [V_NORMAL, GRAZING_X, GRAZING_Y], [L_FRONT], size=64, specular=False,
+               tuning=flat)
     ref = _luminance(a[:, :, :, 0, 0])
     dx, dy = _shift(_luminance(a[:, :, :, 1, 0]), ref, 12)
     assert dx <= -1 and abs(dy) <= 1, (dx, dy)
@@ -343,12 +348,12 @@ def test_tt_ratio_counts_uint8_against_float16_bytes(rng):
 #: errors come from float64 Gram eigenvalues) and far less than undoing one calibration step
 #: moves them (see the test after this one).
 CALIBRATED = {
-    "knitted_wool": (0.1848, 0.02627, 0.02799, 148.1),
-    "corduroy": (0.2101, 0.01566, 0.02899, 290.0),
-    "embossed_wallpaper": (0.1301, 0.02645, 0.02943, 112.4),
-    "ribbed_pullover": (0.1461, 0.03092, 0.02800, 275.6),
-    "glossy_leather": (0.1364, 0.03071, 0.09573, 89.57),
-    "satin_weave": (0.1762, 0.03920, 0.06018, 57.87),
+    "knitted_wool": (0.1883, 0.02764, 0.03691, 132.9),
+    "corduroy": (0.2348, 0.02417, 0.04303, 143.0),
+    "embossed_wallpaper": (0.1301, 0.02646, 0.02943, 112.4),
+    "ribbed_pullover": (0.1701, 0.03476, 0.04371, 175.9),
+    "glossy_leather": (0.1631, 0.03223, 0.10022, 88.14),
+    "satin_weave": (0.1804, 0.04049, 0.06622, 51.71),
 }
 BAND = 0.03
 RATIO_BAND = 0.25
@@ -459,9 +464,11 @@ def test_registration_moves_each_view_but_view_0():
     # moved by its own offset (recovered by cross-correlation to the nearest texel)
     cam = camera.CAMERA
     moved_cam = camera.Camera(**{**cam.__dict__, "registration": 16.0})  # 4 texels at 64
+    flat = dataclasses.replace(MATS["embossed_wallpaper"].tuning, registration=0.0)
     views = [V_NORMAL, GRAZING_X]
-    still = render("embossed_wallpaper", views, [L_FRONT], size=64, camera=cam)
-    moved = render("embossed_wallpaper", views, [L_FRONT], size=64, camera=moved_cam)
+    still = render("embossed_wallpaper", views, [L_FRONT], size=64, camera=cam, tuning=flat)
+    moved = render("embossed_wallpaper", views, [L_FRONT], size=64, camera=moved_cam,
+                   tuning=flat)
     assert np.array_equal(still[:, :, :, 0], moved[:, :, :, 0])
     rng = np.random.default_rng([*synth._fields.key(0, "embossed_wallpaper", 3001), GRAZING_X])
     dx, dy = camera.registration_offset(moved_cam, 64, GRAZING_X, rng)
@@ -469,3 +476,62 @@ def test_registration_moves_each_view_but_view_0():
     got = _shift(_luminance(moved[:, :, :, 1, 0]), _luminance(still[:, :, :, 1, 0]), 12)
     assert got == (round(dx), round(dy)), (got, dx, dy)
     assert camera.registration_offset(cam, 64, GRAZING_X, rng) == (0.0, 0.0)
+    # the sample's own registration error adds to the camera's: with the camera's at 0 it is
+    # the same offset, and both together are their root sum of squares (independent offsets)
+    own = dataclasses.replace(flat, registration=16.0)
+    assert np.array_equal(render("embossed_wallpaper", views, [L_FRONT], size=64, tuning=own),
+                          moved)
+    both = camera.Camera(**{**cam.__dict__, "registration": 12.0})
+    twelve = dataclasses.replace(flat, registration=np.sqrt(16.0**2 - 12.0**2))
+    assert np.array_equal(render("embossed_wallpaper", views, [L_FRONT], size=64, camera=both,
+                                 tuning=twelve), moved)
+
+
+def test_drape_is_parallax_that_varies_across_the_sample():
+    # a sample that does not lie flat: seen head-on its texture stays in place, seen from 75
+    # degrees it moves by h tan(theta) with h the undulation's local height, so different
+    # parts of the image move by different amounts (no single shift registers the view)
+    name = "corduroy"
+    flat = dataclasses.replace(MATS[name].tuning, drape=0.0)
+    wavy = dataclasses.replace(flat, drape=0.03)
+    a = render(name, [V_NORMAL, GRAZING_X], [L_FRONT], size=64, tuning=flat)
+    b = render(name, [V_NORMAL, GRAZING_X], [L_FRONT], size=64, tuning=wavy)
+    shifts = set()
+    for half in (slice(0, 32), slice(32, 64)):  # the two halves along y, the wales along y
+        shifts.add(_shift(_luminance(b[:, half, :, 1, 0]), _luminance(a[:, half, :, 1, 0]), 6)[0])
+        assert _shift(_luminance(b[:, half, :, 0, 0]), _luminance(a[:, half, :, 0, 0]), 6) \
+            == (0, 0)
+    assert len(shifts) == 2, shifts
+
+
+#: Each material's calibrated whole-tensor statistic at 32 texels, what view 0 cannot see:
+#: the view mode's best rank-8 relative error of the (x, y, c, v) sub-tensor under light 0
+#: (all 81 views), which the drape and the registration set (docs/REALISM.md). The band
+#: (+-4 %) holds far more than any rounding difference and far less than undoing either.
+CALIBRATED_VIEWS = {
+    "knitted_wool": 0.07329,
+    "corduroy": 0.06056,
+    "embossed_wallpaper": 0.02536,
+    "ribbed_pullover": 0.04787,
+    "glossy_leather": 0.04253,
+    "satin_weave": 0.06675,
+}
+VIEW_BAND = 0.04
+
+
+def _views_statistic(name: str, **kwargs) -> float:
+    sub = render(name, np.arange(81), [L_FRONT], **kwargs)[:, :, :, :, 0]
+    return float(cal.mode_errors(sub, 3, max_rank=8)[7])
+
+
+@pytest.mark.parametrize("name", materials())
+def test_view_mode_statistic_stays_in_the_calibrated_band(name):
+    got = _views_statistic(name)
+    assert abs(got - CALIBRATED_VIEWS[name]) <= VIEW_BAND * CALIBRATED_VIEWS[name], (name, got)
+
+
+@pytest.mark.parametrize("name", ["corduroy", "embossed_wallpaper"])
+def test_the_view_band_catches_an_undone_drape_or_registration(name):
+    flat = dataclasses.replace(MATS[name].tuning, drape=0.0, registration=0.0)
+    got = _views_statistic(name, tuning=flat)
+    assert abs(got - CALIBRATED_VIEWS[name]) > VIEW_BAND * CALIBRATED_VIEWS[name], (name, got)

@@ -25,6 +25,7 @@ import logging
 import time
 import zlib
 from collections.abc import Sequence
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -47,7 +48,7 @@ __all__ = ["CAMERA", "DEFAULT_MATERIAL", "GENERATOR_VERSION", "PAPER_NSVD", "Ana
 log = logging.getLogger(__name__)
 
 #: Bump when the rendered values change (invalidates cached materials).
-GENERATOR_VERSION = 5
+GENERATOR_VERSION = 6
 
 #: The material the app and the CLI open when given nothing.
 DEFAULT_MATERIAL = "corduroy"
@@ -110,6 +111,9 @@ def _generate(name: str, n: int, seed: int, views: NDArray[np.intp] | None = Non
     surf = MATERIALS[name].surface(n * camera.area_samples, seed, tuning)
     scene = Scene(surf, shadows=shadows, specular=specular)
     exposure = scene.surf.exposure
+    if scene.surf.registration > 0:  # independent offsets: their variances add
+        camera = replace(camera, registration=float(np.hypot(camera.registration,
+                                                             scene.surf.registration)))
     out = np.empty((n, n, 3, len(vidx), len(lidx)), dtype=np.uint8)
     nl = len(lidx)
     chunk = max(1, min(nl, 2_000_000 // (scene.n * scene.n)))

@@ -28,6 +28,15 @@ class Tuning:
         and the scattering's reach (Gaussian std, tile units).
     exposure
         Multiplies the camera exposure.
+    drape
+        Standard deviation (tile units) of the sample's large-scale undulation
+        (wavelengths of a sixth of the tile and more): a sample that does not lie
+        flat. Images are rectified to the base plane, so it shows as parallax
+        ``h tan(theta_v)`` that varies across the sample, and as broad shading.
+    registration
+        Standard deviation (texels of a 256-texel tile) of each view's random offset
+        from view 0 that this sample adds to the camera's own (a sample that lies
+        less flat in its holder is rectified less well; view 0 is never moved).
     """
 
     relief: float = 1.0
@@ -36,12 +45,14 @@ class Tuning:
     translucency: float = 0.0
     scatter: float = 0.0
     exposure: float = 1.0
+    drape: float = 0.0
+    registration: float = 0.0
 
     def apply(self, surf: Surface) -> Surface:
         """``surf`` with these knobs applied."""
         return replace(surf, height=surf.height * self.relief, ks=surf.ks * self.gloss,
                        translucency=self.translucency, scatter_radius=self.scatter,
-                       exposure=surf.exposure * self.exposure)
+                       exposure=surf.exposure * self.exposure, registration=self.registration)
 
 
 def _stitches(n: int, cols: int, rows: int, tilt_deg: float = 28.0
@@ -260,17 +271,25 @@ class Material:
 
     def surface(self, n: int, seed: int, tuning: Tuning | None = None) -> Surface:
         """The surface at ``n x n`` texels (``tuning`` replaces the calibrated one)."""
-        return self.build(n, seed, self.tuning if tuning is None else tuning)
+        tune = self.tuning if tuning is None else tuning
+        surf = self.build(n, seed, tune)
+        if tune.drape > 0:
+            lift = noise(n, key(seed, self.analogue, 977), beta=2.2, kmax=6)
+            surf = replace(surf, height=surf.height + tune.drape * lift)
+        return surf
 
 
 MATERIALS: dict[str, Material] = {
     "knitted_wool": Material(_knitted_wool, Tuning(grain=0.6, gloss=0.6, translucency=0.6,
-                                                   scatter=0.01), "WOOL"),
-    "corduroy": Material(_corduroy, Tuning(translucency=0.5, scatter=0.008), "CORDUROY"),
-    "embossed_wallpaper": Material(_embossed_wallpaper, Tuning(relief=0.5, grain=0.5),
-                                   "WALLPAPER"),
-    "ribbed_pullover": Material(_ribbed_pullover, Tuning(translucency=0.5, scatter=0.008),
-                                "PULLI"),
-    "glossy_leather": Material(_glossy_leather, Tuning(relief=0.7, gloss=0.5), "IMPALLA"),
-    "satin_weave": Material(_satin_weave, Tuning(translucency=0.4, scatter=0.008), "PROPOSTE"),
+                                                   scatter=0.01, drape=0.015), "WOOL"),
+    "corduroy": Material(_corduroy, Tuning(translucency=0.5, scatter=0.008, drape=0.03),
+                         "CORDUROY"),
+    "embossed_wallpaper": Material(_embossed_wallpaper, Tuning(relief=0.5, grain=0.5,
+                                                               registration=2.0), "WALLPAPER"),
+    "ribbed_pullover": Material(_ribbed_pullover, Tuning(translucency=0.5, scatter=0.008,
+                                                         drape=0.023), "PULLI"),
+    "glossy_leather": Material(_glossy_leather, Tuning(relief=0.7, gloss=0.5, drape=0.02),
+                               "IMPALLA"),
+    "satin_weave": Material(_satin_weave, Tuning(translucency=0.4, scatter=0.008, drape=0.007),
+                            "PROPOSTE"),
 }

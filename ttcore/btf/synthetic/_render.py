@@ -50,6 +50,7 @@ class Surface:
     exposure: float = 1.0
     translucency: float = 0.0  # share of the diffuse irradiance scattered sideways
     scatter_radius: float = 0.0  # std of that scattering, tile units
+    registration: float = 0.0  # the sample's view registration error (texels at 256), see Tuning
 
 
 class Bilinear:
