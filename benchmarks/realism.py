@@ -372,9 +372,10 @@ def _explore_lines(data: Path) -> list[str]:
             "undulation shows as parallax that varies across the sample) and views "
             "registered imperfectly to view 0 (`registration`, texels at 256). N-SVD at the "
             "analogue's paper ranks (texel ranks scaled at reduced size) with one knob "
-            "changed; the full-size rows are one-off checks (docs/realism/checks.json, "
-            "measured by a scratch script on the same renderer, before the knob became a "
-            "tuning field). Registration costs far more at full size than at 64 texels "
+            "changed; the rows from docs/realism/checks.json are one-off checks measured by "
+            "a scratch script on the same renderer before the knobs became tuning fields "
+            "(the camera's registration instead; a row says when it is the version-5 "
+            "material). Registration costs far more at full size than at 64 texels "
             "(the detail it moves survives the camera's blur at 256), so the 64-texel "
             "indicator is biased for it.", "",
             "| material | size | variant | ranks | N-SVD PSNR (dB) | paper (dB) | load |",
