@@ -490,18 +490,22 @@ def test_registration_moves_each_view_but_view_0():
 def test_drape_is_parallax_that_varies_across_the_sample():
     # a sample that does not lie flat: seen head-on its texture stays in place, seen from 75
     # degrees it moves by h tan(theta) with h the undulation's local height, so different
-    # parts of the image move by different amounts (no single shift registers the view)
-    name = "corduroy"
-    flat = dataclasses.replace(MATS[name].tuning, drape=0.0)
-    wavy = dataclasses.replace(flat, drape=0.03)
+    # parts of the image move by different amounts (no single shift registers the view);
+    # the leather's pebbles are irregular, so a shift is not ambiguous up to a period
+    name = "glossy_leather"
+    flat = dataclasses.replace(MATS[name].tuning, drape=0.0, registration=0.0)
+    wavy = dataclasses.replace(flat, drape=0.01)
     a = render(name, [V_NORMAL, GRAZING_X], [L_FRONT], size=64, tuning=flat)
     b = render(name, [V_NORMAL, GRAZING_X], [L_FRONT], size=64, tuning=wavy)
     shifts = set()
-    for half in (slice(0, 32), slice(32, 64)):  # the two halves along y, the wales along y
-        shifts.add(_shift(_luminance(b[:, half, :, 1, 0]), _luminance(a[:, half, :, 1, 0]), 6)[0])
-        assert _shift(_luminance(b[:, half, :, 0, 0]), _luminance(a[:, half, :, 0, 0]), 6) \
+    for q in range(4):  # four bands along y; the view looks along x
+        band = slice(16 * q, 16 * q + 16)
+        dx, dy = _shift(_luminance(b[:, band, :, 1, 0]), _luminance(a[:, band, :, 1, 0]), 12)
+        assert dx < 0 and dy == 0, (q, dx, dy)  # raised: moved against the view azimuth
+        shifts.add(dx)
+        assert _shift(_luminance(b[:, band, :, 0, 0]), _luminance(a[:, band, :, 0, 0]), 12) \
             == (0, 0)
-    assert len(shifts) == 2, shifts
+    assert len(shifts) >= 3, shifts
 
 
 #: Each material's calibrated whole-tensor statistic at 32 texels, what view 0 cannot see:
