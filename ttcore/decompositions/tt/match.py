@@ -43,6 +43,8 @@ __all__ = ["match_train"]
 
 #: TT(1)'s TT-SVD runs at this share of the reference's error (room for the stored dtype).
 _TT1_MARGIN = 0.99
+#: TT(1)'s pick measured below this share of the reference's error is searched upwards.
+_TT1_SLACK = 0.995
 #: TT(2)'s TT-SVD aims at this multiple of the reference's size (room for the size model:
 #: one too large is rounded down for little, one too small needs another TT-SVD). At 1.4
 #: the 32 corduroy's TT-SVD ran at eps 0.0096 for a TT(2) at 0.017 (3.8x one TT-SVD).
@@ -163,8 +165,11 @@ def _tt1(array: np.ndarray, order: tuple[int, ...], target_error: float, storage
         ladder = _Roundings(tt0, e0, storage, target_error, measure, progress)
         report(progress, 0.3, "searching TT(1): smallest TT at the reference's PSNR")
         # bisect on the predicted error (no measurement), then measure the pick alone;
-        # rounding eps (relative to the train) beyond the room left cannot be accurate
-        room = math.sqrt(max(0.0, target_error ** 2 - e0 ** 2)) * 1.5
+        # the error a rounding at eps adds is at most eps (relative to the train) but often
+        # far less: the tolerance is shared by the d - 1 bonds and a bond's discarded tail
+        # seldom fills its share; beyond sqrt(d - 1) times the room left it cannot be accurate
+        room = (math.sqrt(max(0.0, target_error ** 2 - e0 ** 2))
+                * 1.5 * math.sqrt(max(1, len(tt0.cores) - 1)))
         good = 0.0
         if room > 0:
             good, _ = _bisect_eps(0.0, room, lambda e: ladder.modelled(e)[1] <= target_error,
@@ -174,6 +179,10 @@ def _tt1(array: np.ndarray, order: tuple[int, ...], target_error: float, storage
                                       4, room / 1000)
         if good > 0 and not ladder.accurate(good):  # the prediction was optimistic
             _bisect_eps(0.0, good, ladder.accurate, 3, room / 1000)
+        elif room > 0 and ladder.errors(good)["relative_error"] < _TT1_SLACK * target_error:
+            # pessimistic (the stored dtype and the bonds' shares are not in the model):
+            # bisect upwards on measured errors, so a smaller TT at the PSNR is not missed
+            _bisect_eps(good, room, ladder.accurate, 4, room / 1000)
         ok = [e for e in ladder.measured if ladder.accurate(e)]
         if ok or ladder.accurate(0.0) or runs == 3:
             break
