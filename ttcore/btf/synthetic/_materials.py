@@ -91,6 +91,20 @@ def _stitches(n: int, cols: int, rows: int, tilt_deg: float = 28.0
     return height, angle, twist, ci, ri
 
 
+def _yarn(tune: Tuning, height: np.ndarray, albedo: np.ndarray, halo: np.ndarray, *,
+          shade: tuple[float, float], sheen: tuple[float, float], alpha: tuple[float, float],
+          tangent: np.ndarray, exposure: float) -> Surface:
+    """The knits' yarn: ``halo`` (0 in the gaps, 1 on the loops) darkens the albedo
+    (``shade[0] + shade[1] halo``) and sets the sheen (``sheen[0] + sheen[1] halo``); GGX
+    roughness ``alpha`` along and across the fibres (azimuth ``tangent``), Fresnel 0.045."""
+    n = height.shape[0]
+    shaded = albedo * (shade[0] + shade[1] * halo)[..., None]
+    return tune.apply(Surface(height=height, albedo=shaded, f0=full(n, 0.045),
+                              ks=sheen[0] + sheen[1] * halo,
+                              alpha_t=full(n, alpha[0]), alpha_b=full(n, alpha[1]),
+                              tangent=tangent, ambient=0.08, exposure=exposure))
+
+
 def _knitted_wool(n: int, seed: int, tune: Tuning) -> Surface:
     """Stockinette stitches (interlocking V loops) in a four-colour Fair Isle motif."""
     name = "knitted_wool"
@@ -113,10 +127,8 @@ def _knitted_wool(n: int, seed: int, tune: Tuning) -> Surface:
     hue = noise(n, key(seed, name, 3), beta=0.8, kmin=16)
     albedo = albedo * (1 + 0.18 * tune.grain * heather)[..., None] + 0.025 * tune.grain * hue[..., None] * np.array(
         [1.0, -0.4, -0.8])
-    albedo = albedo * (0.35 + 0.65 * halo)[..., None]
-    return tune.apply(Surface(height=0.032 * height, albedo=albedo, f0=full(n, 0.045),
-                              ks=0.4 + 0.4 * halo, alpha_t=full(n, 0.3), alpha_b=full(n, 0.6),
-                              tangent=angle, ambient=0.08, exposure=1.15))
+    return _yarn(tune, 0.032 * height, albedo, halo, shade=(0.35, 0.65), sheen=(0.4, 0.4),
+                 alpha=(0.3, 0.6), tangent=angle, exposure=1.15)
 
 
 def _corduroy(n: int, seed: int, tune: Tuning) -> Surface:
@@ -197,11 +209,8 @@ def _ribbed_pullover(n: int, seed: int, tune: Tuning) -> Surface:
     fleck = smooth(1.2, 1.8, noise(n, key(seed, name, 2), beta=1.0, kmin=8))
     albedo = palette([(1 - light) * (1 - fleck), light * (1 - fleck), fleck],
                      [(0.06, 0.08, 0.17), (0.38, 0.38, 0.40), (0.45, 0.12, 0.05)])
-    halo = smooth(0.0, 0.5, height)
-    albedo = albedo * (0.45 + 0.55 * halo)[..., None]
-    return tune.apply(Surface(height=0.028 * height, albedo=albedo, f0=full(n, 0.045),
-                              ks=0.3 + 0.3 * halo, alpha_t=full(n, 0.35), alpha_b=full(n, 0.7),
-                              tangent=angle, ambient=0.08, exposure=1.3))
+    return _yarn(tune, 0.028 * height, albedo, smooth(0.0, 0.5, height), shade=(0.45, 0.55),
+                 sheen=(0.3, 0.3), alpha=(0.35, 0.7), tangent=angle, exposure=1.3)
 
 
 def _glossy_leather(n: int, seed: int, tune: Tuning) -> Surface:
