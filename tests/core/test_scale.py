@@ -254,6 +254,30 @@ def test_missing_extra_is_one_line(monkeypatch):
     assert "pip install 'ttbtf[scale]'" in str(exc.value) and "\n" not in str(exc.value)
 
 
+def _blas_threads() -> set[int]:
+    """The thread counts of every BLAS loaded in this process (numpy's and scipy's)."""
+    from threadpoolctl import threadpool_info
+
+    return {d["num_threads"] for d in threadpool_info() if d["user_api"] == "blas"}
+
+
+def test_every_engine_runs_its_tasks_on_one_blas_thread():
+    """A worker is one core: inside every task BLAS has one thread, whatever the process had
+    (forced to 2 here, so the test fails if the limit is not applied), ``LocalEngine(1)``
+    included, on the calling thread and on the pool's; afterwards the process has 2 again."""
+    from threadpoolctl import threadpool_limits
+
+    from ttcore.scale import Engine
+
+    with threadpool_limits(limits=2, user_api="blas"):
+        assert _blas_threads() == {2}  # the condition tested: outside a pass, 2 threads
+        for eng in (Engine(), LocalEngine(1), LocalEngine(2)):
+            seen: dict[int, set[int]] = {}
+            eng.run(_blas_threads, [()] * 4, seen.__setitem__)
+            assert seen == {i: {1} for i in range(4)}, eng.describe()
+            assert _blas_threads() == {2}, eng.describe()  # restored after the pass
+
+
 # ---- dask.distributed ----------------------------------------------------------------------
 
 
@@ -322,6 +346,32 @@ def test_worker_killed_mid_pass_reruns_the_task(tmp_path, rng, client):
     assert abs(c.metrics["relative_error"] - ref.metrics["relative_error"]) <= 1e-9
     assert sorted(p.name for p in out.iterdir()) == ["a.ttbtf"]  # no partial or temp output
     client.wait_for_workers(2, timeout=60)
+
+
+def _set_blas_threads(n: int) -> set[int]:
+    from threadpoolctl import threadpool_limits
+
+    threadpool_limits(limits=n, user_api="blas")  # not restored: the worker keeps n
+    return _blas_threads()
+
+
+def test_dask_tasks_run_on_one_blas_thread(client):
+    """Inside a dask worker whose BLAS has 2 threads (forced, from another thread of the
+    worker than the tasks': the nanny gives its workers 1, a worker started otherwise has
+    one per core), every task sees 1."""
+    import cloudpickle
+
+    from ttcore.scale import DaskEngine
+
+    cloudpickle.register_pickle_by_value(sys.modules[__name__])
+    try:
+        before = client.run(_set_blas_threads, 2)
+        assert {frozenset(v) for v in before.values()} == {frozenset({2})}
+        seen: dict[int, set[int]] = {}
+        DaskEngine(client).run(_blas_threads, [()] * 4, seen.__setitem__)
+        assert seen == {i: {1} for i in range(4)}
+    finally:
+        client.run(_set_blas_threads, 1)
 
 
 # ---- batch ---------------------------------------------------------------------------------

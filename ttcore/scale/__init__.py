@@ -11,10 +11,11 @@ Needs the ``scale`` extra (zarr, dask.distributed) only for the features that us
 
 from .._extras import MissingExtraError, available
 from .budget import BudgetError, Plan, default_budget, parse_size
-from .engine import DaskEngine, Engine, LocalEngine, make_engine
+from .engine import DaskEngine, Engine, LocalEngine, make_engine, one_blas_thread
 from .tt import plan_tt, tt_svd_store
 from .tucker import plan_tucker, tucker_store
 
 __all__ = ["BudgetError", "DaskEngine", "Engine", "LocalEngine", "MissingExtraError", "Plan",
            "available", "default_budget",
-           "make_engine", "parse_size", "plan_tt", "plan_tucker", "tt_svd_store", "tucker_store"]
+           "make_engine", "one_blas_thread", "parse_size", "plan_tt", "plan_tucker", "tt_svd_store",
+           "tucker_store"]

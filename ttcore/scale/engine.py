@@ -5,29 +5,84 @@ A pass is a list of independent tasks ``fn(*args)`` (one per group of chunks);
 each arrives, so a reduction (a Gram sum) holds one partial result at a time.
 Tasks are pure functions of the store's path and small factor matrices, so a
 task lost with its worker is simply run again by the scheduler.
+
+Every task runs with BLAS held to one thread (:func:`one_blas_thread`), in this
+process and inside every dask worker: a worker is one core. On a shared machine
+OpenBLAS's own threads wait for each other after every call (measured 17x slower
+on a Gram block at load 10), and a "1 worker" run that used both cores could not
+be told apart from a 2-worker one in the time model (docs/SCALE.md).
 """
 
 from __future__ import annotations
 
 import logging
 import os
-from collections.abc import Callable, Sequence
+import uuid
+from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ThreadPoolExecutor, as_completed
+from contextlib import contextmanager
 from typing import Any
+
+import threadpoolctl
+from threadpoolctl import threadpool_info, threadpool_limits
 
 from .._extras import require
 from ..progress import ProgressCallback, report
 
-__all__ = ["DaskEngine", "Engine", "LocalEngine", "make_engine"]
+__all__ = ["DaskEngine", "Engine", "LocalEngine", "make_engine", "one_blas_thread"]
 
 log = logging.getLogger(__name__)
+
+
+@contextmanager
+def one_blas_thread() -> Iterator[None]:
+    """Hold BLAS to one thread in this process for the block (a pass of tasks).
+
+    OpenBLAS's thread count (pthreads build, as in the numpy and scipy wheels) is
+    process-wide, and threadpoolctl lets only one thread at a time change it: the
+    limit is set here, in the thread that runs the pass, and covers the tasks on
+    its worker threads; the previous count is restored at the end.
+    """
+    with threadpool_limits(limits=1, user_api="blas"):
+        yield
+
+
+def _blas_counts() -> set[int]:
+    return {d["num_threads"] for d in threadpool_info() if d["user_api"] == "blas"}
+
+
+def _hold_worker_blas_to_one_thread() -> None:
+    """In a dask worker: set BLAS to one thread for this worker process, for good.
+
+    The nanny's environment (``OPENBLAS_NUM_THREADS=1``) covers only workers it
+    spawned with dask's default configuration; a worker started otherwise has one
+    BLAS thread per core. A task thread cannot restore a count another task thread
+    of the worker may rely on, so the setting stays. threadpoolctl ignores a thread
+    that does not control OpenBLAS (another thread of the worker set it before):
+    that control is released first, since in a worker only tasks call BLAS.
+    """
+    if _blas_counts() <= {1}:
+        return
+    threadpool_limits(limits=1, user_api="blas")
+    if not _blas_counts() <= {1}:
+        release = getattr(threadpoolctl.OpenBLASController, "clear_controlling_thread", None)
+        if release is not None:
+            release(force=True)
+            threadpool_limits(limits=1, user_api="blas")
+
+
+def _one_thread_task(fn: Callable[..., Any], *args: Any, **kwargs: Any) -> Any:
+    """``fn(*args, **kwargs)`` with BLAS held to one thread (what a dask worker runs)."""
+    _hold_worker_blas_to_one_thread()
+    return fn(*args, **kwargs)
 
 
 class Engine:
     """Runs the tasks of one pass (base class: in this process, one after the other).
 
     ``workers`` tasks run at once; ``distributed`` says whether they run in other
-    processes (then the driver's memory holds none of them).
+    processes (then the driver's memory holds none of them). Every task runs with
+    BLAS held to one thread (:func:`one_blas_thread`).
     """
 
     #: Tasks a pass is split into per worker (a few, so a slow worker does not stall a pass).
@@ -44,9 +99,10 @@ class Engine:
             label: str = "pass", shared: dict[str, Any] | None = None) -> None:
         """Run ``fn(*a, **shared)`` for every ``a`` in ``args``; ``on_result(i, result)`` each."""
         kw = shared or {}
-        for i, a in enumerate(args):
-            on_result(i, fn(*a, **kw))
-            report(progress, (i + 1) / len(args), f"{label}: {i + 1}/{len(args)} tasks")
+        with one_blas_thread():
+            for i, a in enumerate(args):
+                on_result(i, fn(*a, **kw))
+                report(progress, (i + 1) / len(args), f"{label}: {i + 1}/{len(args)} tasks")
 
     def close(self) -> None:
         """Release what the engine started (nothing here)."""
@@ -59,8 +115,9 @@ class LocalEngine(Engine):
     """In this process (no dask needed), on a few threads with BLAS held to one thread each.
 
     Independent tasks on ``threads`` threads (default: the cores, at most 4), each
-    calling single-threaded BLAS (threadpoolctl): on a shared machine OpenBLAS's own
-    threads wait for each other after every call (see :mod:`ttcore.decompositions.tucker`).
+    calling single-threaded BLAS (threadpoolctl), also with one thread: ``threads``
+    is the number of cores a pass uses. On a shared machine OpenBLAS's own threads
+    wait for each other after every call (see :mod:`ttcore.decompositions.tucker`).
 
     Parameters
     ----------
@@ -77,10 +134,8 @@ class LocalEngine(Engine):
         if self.workers == 1 or len(args) == 1:
             super().run(fn, args, on_result, progress, label, shared)
             return
-        from threadpoolctl import threadpool_limits
-
         kw = shared or {}
-        with threadpool_limits(1, user_api="blas"), \
+        with one_blas_thread(), \
                 ThreadPoolExecutor(self.workers, thread_name_prefix="ttbtf-pass") as pool:
             futures = {pool.submit(fn, *a, **kw): i for i, a in enumerate(args)}
             try:
@@ -122,7 +177,12 @@ class DaskEngine(Engine):
         # factor matrices go to the cluster once, not once per task; as the result of a
         # task (not scattered data) so the scheduler can make them again if their worker dies
         kw = {k: self.client.submit(_value, v, pure=False) for k, v in (shared or {}).items()}
-        futures = [self.client.submit(fn, *a, **kw, pure=False) for a in args]
+        # each task holds its worker's BLAS to one thread (the nanny's OPENBLAS_NUM_THREADS=1
+        # covers only workers it spawned with its default environment); the key keeps the
+        # task's own name, as the dashboard and worker plugins see it
+        name = getattr(fn, "__name__", "task")
+        futures = [self.client.submit(_one_thread_task, fn, *a, **kw, pure=False,
+                                      key=f"{name}-{uuid.uuid4().hex}") for a in args]
         index = {f.key: i for i, f in enumerate(futures)}
         try:
             for n, fut in enumerate(distributed.as_completed(futures), start=1):
