@@ -34,6 +34,38 @@ def test_the_gui_without_its_libraries_says_what_to_install(monkeypatch, capsys)
                    "'ttbtf[gui]'")
 
 
+@pytest.mark.parametrize("platform", [None, "xcb", "wayland"])
+def test_the_gui_without_a_display_says_so_in_one_line(monkeypatch, capsys, platform):
+    from ttbtf_app import gui
+
+    monkeypatch.setattr(sys, "platform", "linux")
+    for name in ("DISPLAY", "WAYLAND_DISPLAY"):
+        monkeypatch.delenv(name, raising=False)
+    if platform is None:
+        monkeypatch.delenv("QT_QPA_PLATFORM", raising=False)
+    else:
+        monkeypatch.setenv("QT_QPA_PLATFORM", platform)
+    assert gui.main([]) == 2                  # before any QApplication: Qt would abort
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "no display" in err and "xvfb-run" in err, err
+
+
+def test_a_display_or_an_explicit_platform_is_left_to_qt(monkeypatch):
+    from ttbtf_app import gui
+
+    monkeypatch.setattr(sys, "platform", "linux")
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    monkeypatch.delenv("QT_QPA_PLATFORM", raising=False)
+    monkeypatch.setenv("DISPLAY", ":99")
+    assert gui._display_problem() is None
+    monkeypatch.delenv("DISPLAY")
+    monkeypatch.setenv("QT_QPA_PLATFORM", "offscreen")
+    assert gui._display_problem() is None
+    monkeypatch.setattr(sys, "platform", "darwin")
+    monkeypatch.delenv("QT_QPA_PLATFORM")
+    assert gui._display_problem() is None
+
+
 def test_table1_charts_without_matplotlib_are_refused_before_any_work(monkeypatch, capsys,
                                                                       tmp_path):
     import ttbtf_app.cli as cli

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 import sys
 from typing import Any
 
@@ -120,6 +121,25 @@ class _ScreenshotRun:
         self.window.close()
 
 
+def _display_problem() -> str | None:
+    """Why Qt could not open a window here, said before Qt aborts the process; None if it can.
+
+    On Linux Qt's default platforms need an X11 or Wayland display; with neither (a remote shell,
+    a container) Qt prints several lines and aborts (exit 134). Other platforms, an explicit
+    ``QT_QPA_PLATFORM`` other than xcb/wayland (``offscreen``, ``vnc``...) and ``--screenshot``
+    under Xvfb are left to Qt.
+    """
+    if not sys.platform.startswith("linux"):
+        return None
+    platform = os.environ.get("QT_QPA_PLATFORM", "").split(":")[0].strip()
+    if platform not in ("", "xcb", "wayland", "wayland-egl"):
+        return None
+    if os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"):
+        return None
+    return ("no display to open a window on (neither DISPLAY nor WAYLAND_DISPLAY is set): run "
+            "it in a desktop session, under xvfb-run, or with QT_QPA_PLATFORM=offscreen")
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``ttbtf-gui``; returns the process exit code."""
     args = build_parser().parse_args(argv)
@@ -128,6 +148,10 @@ def main(argv: list[str] | None = None) -> int:
     hint = install_hint("gui", "the desktop app")
     if hint is not None:            # a plain 'pip install ttbtf': say what to add, no traceback
         print(f"ttbtf-gui: error: {hint}", file=sys.stderr)
+        return 2
+    problem = _display_problem()
+    if problem is not None:
+        print(f"ttbtf-gui: error: {problem}", file=sys.stderr)
         return 2
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     from qtpy.QtCore import QTimer
