@@ -40,8 +40,8 @@ points (the others are kept in ``DIR/model-points.json`` and not measured again)
 ``model``
     Time of the streamed TT-SVD of a 96 x 96 store against the tile size (8, 16, 32) and
     the engine (1 or 2 threads in process, LocalCluster of 1 or 2 workers), and a
-    least-squares fit ``T = t0 + t_chunk chunks + t_value values / min(workers, cores)``
-    (docs/SCALE.md), with every point's residual.
+    least-squares fit ``T = t0 + (t_chunk chunks + t_value values) / min(workers, cores)``
+    (docs/SCALE.md), with every point's residual and CPU time.
 """
 
 from __future__ import annotations
@@ -140,12 +140,14 @@ def generate(path: Path, size: int, tile: int = 16) -> Any:
 
 
 def _measured(cmd: list[str], timeout: float) -> dict[str, Any]:
-    """Run ``cmd`` in a fresh wrapper process: wall time, exit code, peak RSS of the child."""
+    """Run ``cmd`` in a fresh wrapper process: wall time, exit code, peak RSS of the child
+    and the CPU time (user + system) of the child and its reaped children (dask workers)."""
     wrapper = ("import resource, subprocess, sys, time, json; t = time.perf_counter(); "
                "r = subprocess.run(sys.argv[1:], capture_output=True, text=True); "
+               "u = resource.getrusage(resource.RUSAGE_CHILDREN); "
                "print(json.dumps({'rc': r.returncode, 'wall_s': time.perf_counter() - t, "
-               "'peak_rss_bytes': resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss "
-               "* 1024, 'stdout': r.stdout, 'stderr': r.stderr[-4000:]}))")
+               "'peak_rss_bytes': u.ru_maxrss * 1024, 'cpu_s': u.ru_utime + u.ru_stime, "
+               "'stdout': r.stdout, 'stderr': r.stderr[-4000:]}))")
     out = subprocess.run([sys.executable, "-c", wrapper, *cmd], capture_output=True,
                          text=True, timeout=timeout, cwd=ROOT)
     return json.loads(out.stdout)
@@ -282,7 +284,9 @@ def part_batch(args: argparse.Namespace) -> dict[str, Any]:
     if args.only_store:
         return head
     runs: dict[str, dict[str, Any]] = {}
-    for label, blas in (("sequential", "default"), ("sequential_blas1", "1")):
+    seq = [(label, blas) for label, blas in (("sequential", "default"), ("sequential_blas1", "1"))
+           if label in args.sequential.split(",")]
+    for label, blas in seq:
         d = Path(args.dir) / f"batch-{label}"
         _empty(d)
         res = _measured([sys.executable, str(Path(__file__)), "sequential", "--out", str(d),
@@ -300,16 +304,16 @@ def part_batch(args: argparse.Namespace) -> dict[str, Any]:
                               "engine": obj.get("engine"), "rows": [_job_row(r) for r in
                                                                     obj.get("jobs", [])]}
     rows = {k: v.get("rows", []) for k, v in runs.items()}
+    ref = rows[seq[0][0]] if seq else rows["batch_workers2"]
     same = all(len(r) == len(names) and all(x["status"] == "done" for x in r)
                for r in rows.values()) and all(
-        [x["result_ranks"] for x in r] == [x["result_ranks"] for x in rows["sequential"]]
+        [x["result_ranks"] for x in r] == [x["result_ranks"] for x in ref]
         for r in rows.values())
     diff = max((abs(a["relative_error"] - b["relative_error"]) for r in rows.values()
-                for a, b in zip(r, rows["sequential"], strict=False)), default=math.inf)
+                for a, b in zip(r, ref, strict=False)), default=math.inf)
     bw = runs["batch_workers2"]["wall_s"]
     return {**head, "runs": runs, "same_ranks": same, "max_error_difference": diff,
-            "ratio_sequential_over_batch": runs["sequential"]["wall_s"] / bw,
-            "ratio_sequential_blas1_over_batch": runs["sequential_blas1"]["wall_s"] / bw}
+            **{f"ratio_{label}_over_batch": runs[label]["wall_s"] / bw for label, _ in seq}}
 
 
 def _empty(d: Path) -> None:
@@ -379,10 +383,10 @@ ENGINES = (("local", 1), ("local", 2), ("dask", 1), ("dask", 2))
 def part_model(args: argparse.Namespace) -> dict[str, Any]:
     """Streamed TT-SVD time against workers and chunk size, and a least-squares model.
 
-    ``T = t0 + t_chunk * chunks + t_value * values / min(workers, cores)``: a fixed
+    ``T = t0 + (t_chunk * chunks + t_value * values) / min(workers, cores)``: a fixed
     part (eigendecompositions, the in-core tail, task start-up), a per-chunk overhead
-    (one read, one decompression, small BLAS calls) and the streamed arithmetic shared
-    by the workers. Every measured point is kept in ``DIR/model-points.json``, so the
+    (one read, one decompression, small BLAS calls) and the streamed arithmetic, both
+    shared by the workers. Every measured point is kept in ``DIR/model-points.json``, so the
     part can run in steps (``--tiles 8``, then ``--tiles 16,32``) and a point already
     measured is not measured again; the fit uses all points there.
     """
@@ -418,27 +422,33 @@ def part_model(args: argparse.Namespace) -> dict[str, Any]:
             row = json.loads(res["stdout"].strip().splitlines()[-1]) if res["rc"] == 0 else {
                 "engine": engine, "workers": workers, "failed": res["stderr"]}
             row.update(size=size, tile_arg=tile, peak_rss_bytes=res["peak_rss_bytes"],
-                       load_before=load, load_after=os.getloadavg()[0])
+                       cpu_s=res.get("cpu_s"), wall_s=res["wall_s"], load_before=load,
+                       load_after=os.getloadavg()[0])
             points = [p for p in points if not (p.get("size") == size and p.get("tile_arg")
                                                 == tile and p.get("engine") == engine
                                                 and p.get("workers") == workers)] + [row]
             saved.write_text(json.dumps(points, indent=1))
     values = float(math.prod(zarrstore.open_store(src).shape))
-    return {"shape": list(zarrstore.open_store(src).shape), "points": points,
-            "fit": fit_model(points, values, os.cpu_count() or 1)}
+    fit = fit_model([p for p in points if p.get("size") == size], values, os.cpu_count() or 1)
+    print(model_table(fit), file=sys.stderr)
+    return {"shape": list(zarrstore.open_store(src).shape), "points": points, "fit": fit}
 
 
 def fit_model(points: list[dict[str, Any]], values: float, cores: int) -> dict[str, Any]:
-    """Least squares ``T = t0 + t_chunk chunks + t_value values / min(workers, cores)``
+    """Least squares ``T = t0 + (t_chunk chunks + t_value values) / min(workers, cores)``
     per engine, with every point's prediction and relative residual.
 
-    An engine with fewer points than the three unknowns, or whose points do not vary
-    both the chunk count and the workers, is reported as not fitted.
+    ``t0`` is what does not shrink with more workers (the eigendecompositions between
+    passes, the in-core tail, the driver's sums, task start-up); the chunk and value
+    terms are the work inside the tasks, shared by the workers as long as each has a
+    core. An engine with fewer points than the three unknowns, or whose points do not
+    vary both the chunk count and the workers, is reported as not fitted.
     """
     fit: dict[str, Any] = {}
     for engine in sorted({p["engine"] for p in points if "seconds" in p}):
         pts = [p for p in points if p.get("engine") == engine and "seconds" in p]
-        a = np.array([[1.0, p["chunks"], values / min(p["workers"], cores)] for p in pts])
+        a = np.array([[1.0, p["chunks"] / min(p["workers"], cores),
+                       values / min(p["workers"], cores)] for p in pts])
         y = np.array([p["seconds"] for p in pts])
         if len(pts) < 3 or np.linalg.matrix_rank(a) < 3:
             fit[engine] = {"fitted": False, "points": len(pts),
@@ -453,9 +463,28 @@ def fit_model(points: list[dict[str, Any]], values: float, cores: int) -> dict[s
                        "max_rel_residual": float(np.max(np.abs(rel))),
                        "residuals": [{"tile": p["tile"], "chunks": p["chunks"],
                                       "workers": p["workers"], "measured_s": p["seconds"],
-                                      "model_s": float(q), "rel": float(r)}
+                                      "model_s": float(q), "rel": float(r),
+                                      "load": p.get("load_before")}
                                      for p, q, r in zip(pts, pred, rel, strict=True)]}
     return fit
+
+
+def model_table(fit: dict[str, Any]) -> str:
+    """The fit as text: constants per engine, then every point against the model."""
+    lines = []
+    for engine, f in fit.items():
+        if not f.get("fitted"):
+            lines.append(f"{engine}: not fitted ({f.get('why')})")
+            continue
+        lines.append(f"{engine}: t0 = {f['t0_s']:.2f} s, t_chunk = {f['t_chunk_s'] * 1e3:.1f} ms, "
+                     f"t_value = {f['t_value_ns']:.2f} ns; residuals rms "
+                     f"{f['rms_rel_residual']:.1%}, max {f['max_rel_residual']:.1%}")
+        lines.append("  tile  chunks  workers  load  measured_s  model_s   rel")
+        for r in f["residuals"]:
+            lines.append(f"  {r['tile'][0]:4d}  {r['chunks']:6d}  {r['workers']:7d}  "
+                         f"{(r['load'] or 0):4.1f}  {r['measured_s']:10.2f}  {r['model_s']:7.2f}"
+                         f"  {r['rel']:+.1%}")
+    return "\n".join(lines)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -469,12 +498,17 @@ def main(argv: list[str] | None = None) -> int:
                    "otherwise assumes rank 22801 for the first projection)")
     p.add_argument("--batch-size", type=int, default=128)
     p.add_argument("--model-size", type=int, default=96, help="texels a side, model part")
-    p.add_argument("--tiles", default="8,16,32", help="tile sizes of the model part")
+    p.add_argument("--tiles", default="4,8,16,24",
+                   help="tile sizes of the model part (at 96: 576, 144, 36, 16 chunks, each a "
+                   "multiple of the 2 x workers tasks, so no worker waits for another)")
     p.add_argument("--only-store", action="store_true",
                    help="quarter/model/batch: write the part's inputs and stop (a job of its own)")
     p.add_argument("--workers", type=int, default=1)
     p.add_argument("--blas", default="default", choices=("default", "1"),
                    help="sequential: BLAS threads")
+    p.add_argument("--sequential", default="sequential,sequential_blas1",
+                   help="batch: the one-process contenders to run (sequential: the machine's "
+                   "BLAS threads; sequential_blas1: BLAS on one thread)")
     p.add_argument("--timeout", type=float, default=7200)
     p.add_argument("--name"), p.add_argument("--store"), p.add_argument("--out")
     args = p.parse_args(argv)

@@ -48,15 +48,18 @@ def test_fit_model_recovers_the_coefficients_and_reports_residuals() -> None:
     points = []
     for tile, chunks in ((8, 144), (16, 36), (32, 9)):
         for workers in (1, 2, 4):  # 4 workers on 2 cores share like 2
-            t = t0 + t_chunk * chunks + t_value * values / min(workers, cores)
+            t = t0 + (t_chunk * chunks + t_value * values) / min(workers, cores)
             points.append({"engine": "dask", "tile": [tile, tile], "chunks": chunks,
                            "workers": workers, "seconds": t * (1.01 if tile == 8 else 1.0)})
     fit = bench.fit_model(points, values, cores)["dask"]
     assert fit["fitted"] and fit["points"] == 9
     assert fit["t_value_ns"] == pytest.approx(t_value * 1e9, rel=0.05)
     assert fit["t0_s"] == pytest.approx(t0, rel=0.1)
+    assert fit["t_chunk_s"] == pytest.approx(t_chunk, rel=0.1)
     assert 0 < fit["max_rel_residual"] < 0.02
     assert len(fit["residuals"]) == 9
+    text = bench.model_table({"dask": fit})
+    assert "t_chunk = " in text and len(text.splitlines()) == 2 + 9  # every point listed
     # one worker count only: t0 and t_value cannot be told apart
     one = [p for p in points if p["workers"] == 1]
     assert not bench.fit_model(one, values, cores)["dask"]["fitted"]
