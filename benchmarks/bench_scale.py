@@ -141,15 +141,23 @@ def generate(path: Path, size: int, tile: int = 16) -> Any:
 
 def _measured(cmd: list[str], timeout: float) -> dict[str, Any]:
     """Run ``cmd`` in a fresh wrapper process: wall time, exit code, peak RSS of the child
-    and the CPU time (user + system) of the child and its reaped children (dask workers)."""
-    wrapper = ("import resource, subprocess, sys, time, json; t = time.perf_counter(); "
-               "r = subprocess.run(sys.argv[1:], capture_output=True, text=True); "
-               "u = resource.getrusage(resource.RUSAGE_CHILDREN); "
-               "print(json.dumps({'rc': r.returncode, 'wall_s': time.perf_counter() - t, "
-               "'peak_rss_bytes': u.ru_maxrss * 1024, 'cpu_s': u.ru_utime + u.ru_stime, "
-               "'stdout': r.stdout, 'stderr': r.stderr[-4000:]}))")
-    out = subprocess.run([sys.executable, "-c", wrapper, *cmd], capture_output=True,
-                         text=True, timeout=timeout, cwd=ROOT)
+    and the CPU time (user + system) of the child and its reaped children (dask workers).
+    A child still running after ``timeout`` seconds is killed (exit code ``"timeout"``)."""
+    wrapper = "\n".join([
+        "import json, resource, subprocess, sys, time",
+        "t = time.perf_counter()",
+        "try:",
+        "    r = subprocess.run(sys.argv[2:], capture_output=True, text=True,"
+        " timeout=float(sys.argv[1]))",
+        "    rc, o, e = r.returncode, r.stdout, r.stderr",
+        "except subprocess.TimeoutExpired as x:",
+        "    rc, o, e = 'timeout', '', f'stopped after {x.timeout:.0f} s'",
+        "u = resource.getrusage(resource.RUSAGE_CHILDREN)",
+        "print(json.dumps({'rc': rc, 'wall_s': time.perf_counter() - t,"
+        " 'peak_rss_bytes': u.ru_maxrss * 1024, 'cpu_s': u.ru_utime + u.ru_stime,"
+        " 'stdout': o, 'stderr': e[-4000:]}))"])
+    out = subprocess.run([sys.executable, "-c", wrapper, str(timeout), *cmd],
+                         capture_output=True, text=True, cwd=ROOT)
     return json.loads(out.stdout)
 
 
@@ -240,13 +248,15 @@ def part_quarter(args: argparse.Namespace) -> dict[str, Any]:
     if args.only_store:
         return {"store": str(path), "shape": list(st.shape), "t_generate_s": t_gen}
     rows = []
-    for name in VARIANTS:
+    for name in args.variants.split(",") if args.variants else VARIANTS:
+        load = os.getloadavg()[0]
         res = _measured([sys.executable, str(Path(__file__)), "variant", "--name", name,
                          "--store", str(path), "--memory", args.memory,
                          "--max-rank", str(args.max_rank)], args.timeout)
         row = json.loads(res["stdout"].strip().splitlines()[-1]) if res["rc"] == 0 else {
             "variant": name, "failed": res["stderr"]}
-        row.update(wall_s=res["wall_s"], peak_rss_bytes=res["peak_rss_bytes"])
+        row.update(wall_s=res["wall_s"], peak_rss_bytes=res["peak_rss_bytes"], cpu_s=res["cpu_s"],
+                   load_before=load, load_after=os.getloadavg()[0])
         rows.append(row)
     budget = parse_size(args.memory)
     return {"shape": list(st.shape), "raw_bytes": st.nbytes, "t_generate_s": t_gen,
@@ -509,7 +519,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--sequential", default="sequential,sequential_blas1",
                    help="batch: the one-process contenders to run (sequential: the machine's "
                    "BLAS threads; sequential_blas1: BLAS on one thread)")
-    p.add_argument("--timeout", type=float, default=7200)
+    p.add_argument("--variants", default="",
+                   help="quarter: the contenders to run, comma-separated (default: all of "
+                   + ", ".join(VARIANTS) + ")")
+    p.add_argument("--timeout", type=float, default=7200, help="seconds per contender")
     p.add_argument("--name"), p.add_argument("--store"), p.add_argument("--out")
     args = p.parse_args(argv)
     if args.part == "variant":
