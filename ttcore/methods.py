@@ -40,6 +40,7 @@ __all__ = [
     "Swept",
     "Method",
     "FromFactors",
+    "Kernel",
     "Param",
     "Streamed",
     "all_methods",
@@ -200,6 +201,38 @@ class SweepFunction(Protocol):
                  progress: ProgressCallback | None) -> Iterator[Swept]: ...
 
 
+def _no_fallbacks(decomposition: Decomposition) -> tuple[str, ...]:
+    return ()
+
+
+@dataclass(frozen=True)
+class Kernel:
+    """A method's kernel on a plain array of any number of modes, as the stability matrix
+    (:mod:`ttcore.bench.stability`, ``docs/STABILITY.md``) runs it on hard inputs.
+
+    Attributes
+    ----------
+    compress
+        ``compress(array, eps, limit) -> Decomposition``: the kernel at tolerance ``eps``
+        (in [0, 1)) with an optional rank limit ``limit`` (an int, ``None``: none), read as
+        :attr:`limit` says. It raises ``ValueError`` (or
+        :class:`~ttcore._validate.InsufficientMemoryError`) for input it refuses.
+    limit
+        What a rank limit means to it: ``"cap"`` - the ranks are capped at it and the
+        tolerance still holds unless the cap binds (then a warning says it was not met);
+        ``"fixed"`` - the ranks are the limit in every mode (clipped to the mode sizes with
+        a warning) and no tolerance is promised: the error is only reported.
+    fallbacks
+        ``fallbacks(decomposition) -> tuple[str, ...]``: the numerically safer paths the
+        result records having taken (e.g. an exact SVD instead of a float32 Gram), for the
+        matrix's fallback column; default: none recorded.
+    """
+
+    compress: Callable[[np.ndarray, float, int | None], Decomposition]
+    limit: Literal["cap", "fixed"]
+    fallbacks: Callable[[Decomposition], tuple[str, ...]] = _no_fallbacks
+
+
 def paper_cost(decomposition: Decomposition) -> int:
     """Operations (sums plus products) to decode one texel with all colours (axis 2), as the
     seed paper counts them: :meth:`Decomposition.ops_per_texel`."""
@@ -246,6 +279,9 @@ class Method:
         Its speed/accuracy sweep (:class:`SweepFunction`, ``None``: none), whether its points
         are tolerances (``"tolerance"``) or compression ratios against 8-bit data
         (``"ratio"``), and the default points.
+    kernel
+        Its kernel on plain arrays for the stability matrix (:class:`Kernel`; ``None``: the
+        method is not in the matrix).
     listed
         Offered in method lists (command line, app); ``False`` for a method that
         is only read from files (a test's toy decomposition, a retired method).
@@ -271,6 +307,7 @@ class Method:
     sweep: SweepFunction | None = None
     sweep_axis: Literal["tolerance", "ratio"] = "ratio"
     sweep_points: tuple[float, ...] = ()
+    kernel: Kernel | None = None
     listed: bool = True
     position: int = 0
 

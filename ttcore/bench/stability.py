@@ -1,8 +1,9 @@
-"""The stability matrix: both methods over inputs where tensor methods fail.
+"""The stability matrix: the methods' kernels over inputs where tensor methods fail.
 
 Every case builds a small tensor that stresses one failure mode (degenerate,
-incompressible, ill-conditioned, out of float16 range, broken), runs TT-SVD and
-Tucker on it, and classifies what happened:
+incompressible, ill-conditioned, out of float16 range, broken), runs the kernel of
+every registered method that declares one (:class:`ttcore.methods.Kernel`, in the
+method's own files: TT-SVD and Tucker) on it, and classifies what happened:
 
 ``ok``
     A result came back, its reported error equals the true error (measured on
@@ -30,23 +31,23 @@ import platform
 import sys
 import time
 import warnings
-from collections.abc import Callable, Iterator, Sequence
-from dataclasses import dataclass, field
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from dataclasses import dataclass
 from typing import Any, Literal
 from unittest import mock
 
 import numpy as np
 import scipy.linalg
 
+from .. import methods as registry
 from .._validate import InsufficientMemoryError
-from ..decompositions import Decomposition, tt_svd, tucker
+from ..decompositions import Decomposition
 
-__all__ = ["CASES", "Case", "Outcome", "run_case", "run_matrix", "to_markdown"]
+__all__ = ["CASES", "Case", "Outcome", "methods", "run_case", "run_matrix", "to_markdown"]
 
 Kind = Literal["ok", "warned", "refused", "WRONG"]
-Method = str
-#: The two kernels this matrix exercises (tt_svd and tucker, called directly).
-METHODS: tuple[Method, ...] = ("tt", "tucker")
+#: What a rank limit means to a kernel (:attr:`ttcore.methods.Kernel.limit`).
+Limit = Literal["cap", "fixed"]
 
 #: float32 compute rounding allowed on top of the requested tolerance (relative).
 F32_SLACK = 2e-5
@@ -65,11 +66,13 @@ class Case:
     make
         Builds the input from a seeded generator.
     eps
-        Tolerance given to both methods (Tucker gets ``ranks`` instead when set).
+        Tolerance given to every kernel.
     expect
-        Documented outcome per method.
-    tt_kwargs, tucker_kwargs
-        Extra arguments per method.
+        Documented outcome: the same for every method, or one per meaning of the rank
+        limit (``{"cap": ..., "fixed": ...}``, see :class:`ttcore.methods.Kernel`).
+    limit
+        A rank limit given with ``eps`` (``None``: none); each kernel reads it as its
+        :attr:`~ttcore.methods.Kernel.limit` says (a cap on the ranks, or the ranks).
     storage
         Also check float16 storage (``astype``) of the result.
     patch
@@ -81,11 +84,16 @@ class Case:
     description: str
     make: Callable[[np.random.Generator], np.ndarray]
     eps: float
-    expect: dict[Method, Kind]
-    tt_kwargs: dict[str, Any] = field(default_factory=dict)
-    tucker_kwargs: dict[str, Any] = field(default_factory=dict)
+    expect: Kind | Mapping[Limit, Kind]
+    limit: int | None = None
     storage: bool = False
     patch: Callable[[], contextlib.AbstractContextManager[Any]] | None = None
+
+    def expected(self, method: str) -> Kind:
+        """The documented outcome for the registered method called ``method``."""
+        if isinstance(self.expect, str):
+            return self.expect
+        return self.expect[_kernel(method).limit]
 
 
 @dataclass
@@ -93,7 +101,7 @@ class Outcome:
     """What one method did on one case."""
 
     case: str
-    method: Method
+    method: str
     kind: Kind
     detail: str
     ranks: tuple[int, ...] | None = None
@@ -191,8 +199,8 @@ def _inf(rng: np.random.Generator) -> np.ndarray:
     return a
 
 
-_OK: dict[Method, Kind] = {"tt": "ok", "tucker": "ok"}
-_REFUSED: dict[Method, Kind] = {"tt": "refused", "tucker": "refused"}
+_OK: Kind = "ok"
+_REFUSED: Kind = "refused"
 
 CASES: tuple[Case, ...] = (
     Case("all-zero", "every value 0 (||A|| = 0: relative error defined as 0)",
@@ -231,12 +239,13 @@ CASES: tuple[Case, ...] = (
     Case("ill-conditioned", "unfolding spectrum from 1 down to 1e-12 at eps 1e-6 "
          "(float32 Gram squares the condition number: needs a fallback)",
          _ill_conditioned, 1e-6, _OK),
-    Case("ranks-beyond-modes", "Tucker ranks 10 > mode sizes 4..6; TT rank cap 50 > any rank",
-         lambda rng: rng.random((4, 5, 6)), 0.01, {"tt": "ok", "tucker": "warned"},
-         tt_kwargs={"max_rank": 50}, tucker_kwargs={"ranks": (10, 10, 10)}),
-    Case("rank-cap-binds", "TT max_rank 2 / Tucker ranks 2 on noise: the tolerance cannot be met",
-         lambda rng: rng.standard_normal((6, 6, 6)), 0.01, {"tt": "warned", "tucker": "ok"},
-         tt_kwargs={"max_rank": 2}, tucker_kwargs={"ranks": (2, 2, 2)}),
+    Case("ranks-beyond-modes", "rank limit 10 > mode sizes 4..6: fixed ranks are clipped "
+         "(a warning), a rank cap does not bind",
+         lambda rng: rng.random((4, 5, 6)), 0.01, {"cap": "ok", "fixed": "warned"}, limit=10),
+    Case("rank-cap-binds", "rank limit 2 on noise: a rank cap cannot meet the tolerance (a "
+         "warning), fixed ranks promise none",
+         lambda rng: rng.standard_normal((6, 6, 6)), 0.01, {"cap": "warned", "fixed": "ok"},
+         limit=2),
     Case("nan", "one NaN value", _nan, 0.1, _REFUSED),
     Case("inf", "one Inf value", _inf, 0.1, _REFUSED),
     Case("too-big-for-memory", "a 40^3 tensor when only 100 kB may be used: refused with the "
@@ -252,13 +261,21 @@ CASES: tuple[Case, ...] = (
 # ---------------------------------------------------------------------------
 
 
-def _compress(case: Case, method: Method, a: np.ndarray) -> Decomposition:
-    if method == "tt":
-        return tt_svd(a, case.eps, **case.tt_kwargs)
-    kwargs = dict(case.tucker_kwargs)
-    if "ranks" not in kwargs:
-        kwargs["eps"] = case.eps
-    return tucker(a, **kwargs)
+def methods() -> tuple[str, ...]:
+    """The listed methods with a :class:`~ttcore.methods.Kernel`: the matrix's columns."""
+    return tuple(m.name for m in registry.all_methods() if m.kernel is not None)
+
+
+def _kernel(method: str) -> registry.Kernel:
+    kernel = registry.get(method).kernel
+    if kernel is None:
+        raise ValueError(f"method {method!r} declares no kernel for the stability matrix; "
+                         f"those that do: {', '.join(methods())}")
+    return kernel
+
+
+def _compress(case: Case, method: str, a: np.ndarray) -> Decomposition:
+    return _kernel(method).compress(a, case.eps, case.limit)
 
 
 def _true_error(a: np.ndarray, approx: np.ndarray) -> float:
@@ -268,15 +285,7 @@ def _true_error(a: np.ndarray, approx: np.ndarray) -> float:
     return 0.0 if den == 0 and num == 0 else (math.inf if den == 0 else num / den)
 
 
-def _fallbacks(dec: Decomposition) -> str:
-    methods = getattr(dec, "methods", None)
-    if methods:
-        used = sorted({m for m in methods if m not in ("gram32", "none")})
-        return ", ".join(used)
-    return str(getattr(dec, "fallback", "") or "")
-
-
-def run_case(case: Case, method: Method, seed: int = 0) -> Outcome:
+def run_case(case: Case, method: str, seed: int = 0) -> Outcome:
     """Run one method on one case and classify the outcome (see the module docstring)."""
     a = case.make(np.random.default_rng(seed))
     ctx = case.patch() if case.patch is not None else contextlib.nullcontext()
@@ -301,8 +310,9 @@ class _Recorder(logging.Handler):
         self.messages.append(record.getMessage())
 
 
-def _run(case: Case, method: Method, a: np.ndarray, ctx: Any, t0: float,
+def _run(case: Case, method: str, a: np.ndarray, ctx: Any, t0: float,
          logged: _Recorder) -> Outcome:
+    kernel = _kernel(method)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:
@@ -319,11 +329,13 @@ def _run(case: Case, method: Method, a: np.ndarray, ctx: Any, t0: float,
     warned = [str(w.message) for w in caught if issubclass(w.category, UserWarning)]
     true = _true_error(a, dec.full())
     reported = dec.error
-    # fixed Tucker ranks promise no tolerance: the error is only reported
-    bound = None if method == "tucker" and "ranks" in case.tucker_kwargs else case.eps + F32_SLACK
+    # fixed ranks promise no tolerance: the error is only reported
+    fixed = kernel.limit == "fixed" and case.limit is not None
+    bound = None if fixed else case.eps + F32_SLACK
+    used = ", ".join(kernel.fallbacks(dec))
     out = Outcome(case.name, method, "ok", "", ranks=tuple(int(r) for r in dec.ranks),
                   reported_error=reported, true_error=true, bound=bound,
-                  fallback="; ".join([f for f in [_fallbacks(dec), *logged.messages] if f]),
+                  fallback="; ".join([f for f in [used, *logged.messages] if f]),
                   seconds=seconds)
     if reported is None or not math.isfinite(reported) or \
             abs(reported - true) > 1e-4 * max(1.0, true) + F32_SLACK:
@@ -348,8 +360,8 @@ def _run(case: Case, method: Method, a: np.ndarray, ctx: Any, t0: float,
 
 
 def run_matrix(cases: Sequence[Case] = CASES, seed: int = 0) -> list[Outcome]:
-    """Run every case with both methods."""
-    return [run_case(c, m, seed) for c in cases for m in METHODS]
+    """Run every case with every method of :func:`methods`."""
+    return [run_case(c, m, seed) for c in cases for m in methods()]
 
 
 def _fmt(x: float | None, spec: str = ".2e") -> str:

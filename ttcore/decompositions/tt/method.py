@@ -8,8 +8,9 @@ from typing import Any
 import numpy as np
 
 from ..._validate import ToleranceWarning
-from ...methods import DEFAULT_EPS, Method, Param, register
+from ...methods import DEFAULT_EPS, Kernel, Method, Param, register
 from ...progress import ProgressCallback
+from ..base import Decomposition
 from .match import match_train
 from .rounding import Budget
 from .svd import tt_svd
@@ -36,6 +37,18 @@ def _compress(array: np.ndarray, *, eps: float | None, ranks: Any, order: tuple[
     return dec, settings
 
 
+def _kernel(array: np.ndarray, eps: float, limit: int | None) -> TensorTrain:
+    """TT-SVD of any array for the stability matrix: ``limit`` caps every bond."""
+    return tt_svd(array, eps, max_rank=limit)
+
+
+def _fallbacks(dec: Decomposition) -> tuple[str, ...]:
+    """The factorisations a train's steps used beyond the default float32 Gram
+    (:attr:`TensorTrain.methods`)."""
+    used = dec.methods if isinstance(dec, TensorTrain) else ()
+    return tuple(sorted({m for m in used if m not in ("gram32", "none")}))
+
+
 METHOD = register(Method(
     name="tt", label="TT", short="TT", summary="tensor train",
     colour="#1f77b4", marker="o", decomposition=TensorTrain, compress=_compress,
@@ -45,4 +58,5 @@ METHOD = register(Method(
             Param("budget", default="adaptive", help="TT-SVD error budget",
                   choices=("adaptive", "uniform"))),
     order_sensitive=True, match=match_train, sweep=sweep_train, sweep_axis="tolerance",
-    sweep_points=DEFAULT_EPS_POINTS))
+    sweep_points=DEFAULT_EPS_POINTS,
+    kernel=Kernel(_kernel, "cap", _fallbacks)))

@@ -6,7 +6,7 @@ from typing import Any
 
 import numpy as np
 
-from ...methods import DEFAULT_EPS, Method, Param, register
+from ...methods import DEFAULT_EPS, Kernel, Method, Param, register
 from ...progress import ProgressCallback
 from .hooi import tucker
 from .ranks import DEFAULT_RATIO_POINTS, sweep_ratios
@@ -26,6 +26,14 @@ def _compress(array: np.ndarray, *, eps: float | None, ranks: Any, order: tuple[
     return dec, {"ranks": rk, "iters": int(iters)}
 
 
+def _kernel(array: np.ndarray, eps: float, limit: int | None) -> Tucker:
+    """HOSVD + HOOI of any array for the stability matrix: to ``eps``, or with ranks
+    ``limit`` in every mode (fixed ranks: no tolerance)."""
+    if limit is None:
+        return tucker(array, eps=eps)
+    return tucker(array, ranks=(limit,) * array.ndim)
+
+
 METHOD = register(Method(
     name="tucker", label="N-SVD (Tucker)", short="Tucker", summary="N-SVD",
     colour="#d62728", marker="s", decomposition=Tucker, compress=_compress,
@@ -34,4 +42,4 @@ METHOD = register(Method(
                   counts=(1, 5)),
             Param("iters", default=3, help="HOOI iterations")),
     order_sensitive=False, baseline=True, row_label="N-SVD", sweep=sweep_ratios,
-    sweep_axis="ratio", sweep_points=DEFAULT_RATIO_POINTS))
+    sweep_axis="ratio", sweep_points=DEFAULT_RATIO_POINTS, kernel=Kernel(_kernel, "fixed")))
