@@ -147,3 +147,58 @@ def test_the_size_check_sees_a_long_function(tmp_path, monkeypatch):
     (tmp_path / "pkg" / "m.py").write_text(f"def f():\n{body}\n", encoding="utf-8")
     monkeypatch.setattr(sys.modules[__name__], "ROOT", tmp_path)
     assert any("f()" in p for p in _long_pieces(["pkg"]))
+
+
+# ---- the registry of methods -----------------------------------------------------------------
+
+
+def _own_packages() -> dict[str, Path]:
+    """Each registered method's own package: the one that holds its decomposition class."""
+    import ttcore
+    from ttcore import methods
+
+    del ttcore  # imported so every method is registered
+    out = {}
+    for m in methods.all_methods():
+        module = m.decomposition.__module__.split(".")
+        out[m.name] = ROOT.joinpath(*module[:-1])
+    return out
+
+
+def _method_names_outside(roots: list[str], own: dict[str, Path]) -> list[str]:
+    """String constants equal to a registered method's name or label in product modules
+    outside that method's own package (``__all__`` lists, which name functions, aside)."""
+    from ttcore import methods
+
+    words = {}
+    for m in methods.all_methods():
+        for w in {m.name, m.label, m.short, m.table_name}:
+            words[w] = m.name
+    out = []
+    for root in roots:
+        for path in sorted((ROOT / root).rglob("*.py")):
+            tree = ast.parse(path.read_text(encoding="utf-8"))
+            exports = {id(n) for node in ast.walk(tree) if isinstance(node, ast.Assign)
+                       and any(isinstance(t, ast.Name) and t.id == "__all__"
+                               for t in node.targets) for n in ast.walk(node.value)}
+            for node in ast.walk(tree):
+                if isinstance(node, ast.Constant) and isinstance(node.value, str) \
+                        and node.value in words and id(node) not in exports \
+                        and own[words[node.value]] not in path.parents:
+                    out.append(f"{path.relative_to(ROOT)}:{node.lineno} {node.value!r}")
+    return out
+
+
+def test_no_module_outside_a_methods_own_package_names_it():
+    # the rest reads ttcore.methods (names, labels, parameters, hooks)
+    assert _method_names_outside(SIZED, _own_packages()) == []
+
+
+def test_the_name_check_sees_a_method_named(tmp_path, monkeypatch):
+    (tmp_path / "pkg").mkdir()
+    (tmp_path / "pkg" / "m.py").write_text('__all__ = ["tucker"]\n'
+                                           'def f(m):\n    return m == "tucker"\n',
+                                           encoding="utf-8")
+    own = _own_packages()
+    monkeypatch.setattr(sys.modules[__name__], "ROOT", tmp_path)
+    assert _method_names_outside(["pkg"], own) == ["pkg/m.py:3 'tucker'"]

@@ -351,5 +351,7 @@ def _tucker(src: FactoredBTF, *, eps: float | None, ranks: int | Sequence[int] |
     return dec, {"ranks": given, "iters": int(iters)}
 
 
-registry.register_from_factors("tt", registry.FromFactors(_tt, stored_error, ("budget",)))
-registry.register_from_factors("tucker", registry.FromFactors(_tucker, stored_error, ("iters",)))
+registry.register_from_factors(TensorTrain.method,
+                               registry.FromFactors(_tt, stored_error, ("budget",)))
+registry.register_from_factors(Tucker.method,
+                               registry.FromFactors(_tucker, stored_error, ("iters",)))

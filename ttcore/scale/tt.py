@@ -397,4 +397,5 @@ def _compress(store: BTFStore, *, eps: float | None, ranks: Any, order: Sequence
     return dec, {"ranks": cap, "budget": budget}
 
 
-registry.register_streamed("tt", registry.Streamed(_plan, _compress, options=("budget",)))
+registry.register_streamed(TensorTrain.method,
+                           registry.Streamed(_plan, _compress, options=("budget",)))

@@ -307,4 +307,4 @@ def _compress(store: BTFStore, *, eps: float | None, ranks: int | Sequence[int] 
     return dec, {"ranks": ranks, "iters": int(iters)}
 
 
-registry.register_streamed("tucker", registry.Streamed(_plan, _compress, options=("iters",)))
+registry.register_streamed(Tucker.method, registry.Streamed(_plan, _compress, options=("iters",)))
