@@ -359,19 +359,59 @@ def sequential(out: str, size: int, blas: str) -> dict[str, Any]:
             "rows": [_job_row(r) for r in rows]}
 
 
+def _timed_task(fn: Any, *args: Any, **kwargs: Any) -> tuple[Any, float]:
+    """``fn``'s result and the CPU time of the thread that ran it (a task on one core)."""
+    t = time.thread_time()
+    res = fn(*args, **kwargs)
+    return res, time.thread_time() - t
+
+
+def timed_engine(inner: Any) -> Any:
+    """``inner`` (an engine) that also records the CPU time of every task it runs."""
+    from ttcore.scale import Engine
+
+    class Timed(Engine):
+        def __init__(self) -> None:
+            self.workers, self.distributed = inner.workers, inner.distributed
+            self.tasks_per_worker = inner.tasks_per_worker
+            self.task_cpu: list[float] = []
+
+        def run(self, fn, args, on_result, progress=None, label="pass", shared=None):  # type: ignore[no-untyped-def]
+            def put(i: int, res: tuple[Any, float]) -> None:
+                self.task_cpu.append(res[1])
+                on_result(i, res[0])
+
+            inner.run(_timed_task, [(fn, *a) for a in args], put, progress, label, shared)
+
+        def close(self) -> None:
+            inner.close()
+
+        def describe(self) -> str:
+            return inner.describe()
+
+    return Timed()
+
+
 def timing(store: str, engine: str, workers: int) -> dict[str, Any]:
-    """One point of the time model: the streamed TT-SVD of ``store`` on one engine."""
+    """One point of the time model: the streamed TT-SVD of ``store`` on one engine.
+
+    Besides the wall time: the CPU time of the tasks (each on its own thread: what the
+    workers share) and of the driver outside them (what no worker can take over), from
+    which the time on ``workers`` cores of their own follows whatever the machine's load.
+    """
     import warnings
 
     from ttcore.btf import zarrstore
     from ttcore.scale import LocalEngine, tt_svd_store
+    from ttcore.scale.engine import DaskEngine
 
     warnings.simplefilter("ignore")
     st = zarrstore.open_store(store)
     extra: dict[str, Any] = {}
     if engine == "local":
-        t0 = time.perf_counter()
-        tt = tt_svd_store(st, 0.05, engine=LocalEngine(workers))
+        eng = timed_engine(LocalEngine(workers))
+        t0, c0 = time.perf_counter(), time.process_time()
+        tt = tt_svd_store(st, 0.05, engine=eng)
     else:
         from distributed import Client, LocalCluster
 
@@ -380,10 +420,16 @@ def timing(store: str, engine: str, workers: int) -> dict[str, Any]:
                           dashboard_address=None) as cluster, Client(cluster) as client:
             extra["t_cluster_start_s"] = time.perf_counter() - t_up
             client.run(lambda: __import__("ttcore.scale"))  # imports, not counted
-            t0 = time.perf_counter()
-            tt = tt_svd_store(st, 0.05, client=client)
+            eng = timed_engine(DaskEngine(client))
+            t0, c0 = time.perf_counter(), time.process_time()
+            tt = tt_svd_store(st, 0.05, engine=eng)
+    seconds, cpu = time.perf_counter() - t0, time.process_time() - c0
+    task_cpu = float(sum(eng.task_cpu))
+    # the driver's own CPU time: in process the tasks' threads are part of process_time
+    driver_cpu = cpu - task_cpu if engine == "local" else cpu
     return {"engine": engine, "workers": workers, "tile": list(st.tile_shape),
-            "chunks": len(st.tiles()), "seconds": time.perf_counter() - t0,
+            "chunks": len(st.tiles()), "seconds": seconds, "tasks": len(eng.task_cpu),
+            "task_cpu_s": task_cpu, "driver_cpu_s": driver_cpu,
             "ranks": list(tt.ranks), "error": tt.error, **extra}
 
 
@@ -423,7 +469,7 @@ def part_model(args: argparse.Namespace) -> dict[str, Any]:
         for engine, workers in ENGINES:
             if any(p.get("size") == size and p.get("tile_arg") == tile
                    and p.get("engine") == engine and p.get("workers") == workers
-                   and "seconds" in p for p in points):
+                   and "task_cpu_s" in p for p in points):
                 continue
             load = os.getloadavg()[0]
             res = _measured([sys.executable, str(Path(__file__)), "timing", "--store",
@@ -439,9 +485,13 @@ def part_model(args: argparse.Namespace) -> dict[str, Any]:
                                                 and p.get("workers") == workers)] + [row]
             saved.write_text(json.dumps(points, indent=1))
     values = float(math.prod(zarrstore.open_store(src).shape))
-    fit = fit_model([p for p in points if p.get("size") == size], values, os.cpu_count() or 1)
+    mine = [p for p in points if p.get("size") == size]
+    fit = fit_model(mine, values, os.cpu_count() or 1)
+    own = fit_own_cores(mine, values, os.cpu_count() or 1)
     print(model_table(fit), file=sys.stderr)
-    return {"shape": list(zarrstore.open_store(src).shape), "points": points, "fit": fit}
+    print(own_cores_table(own), file=sys.stderr)
+    return {"shape": list(zarrstore.open_store(src).shape), "points": points, "fit": fit,
+            "fit_own_cores": own}
 
 
 def fit_model(points: list[dict[str, Any]], values: float, cores: int) -> dict[str, Any]:
@@ -474,9 +524,72 @@ def fit_model(points: list[dict[str, Any]], values: float, cores: int) -> dict[s
                        "residuals": [{"tile": p["tile"], "chunks": p["chunks"],
                                       "workers": p["workers"], "measured_s": p["seconds"],
                                       "model_s": float(q), "rel": float(r),
-                                      "load": p.get("load_before")}
+                                      "load": p.get("load_before"), "cpu_s": p.get("cpu_s"),
+                                      "wall_s": p.get("wall_s")}
                                      for p, q, r in zip(pts, pred, rel, strict=True)]}
     return fit
+
+
+def fit_own_cores(points: list[dict[str, Any]], values: float, cores: int) -> dict[str, Any]:
+    """The model from CPU times, which the machine's load hardly moves: per engine,
+
+    ``task CPU = t_value values + t_chunk chunks + t_task tasks`` (least squares: the work
+    the workers share) and ``t0`` = the driver's CPU time outside the tasks (its mean),
+    so that on ``workers`` cores of their own
+    ``T = t0 + (t_value values + t_chunk chunks + t_task tasks) / min(workers, cores)``.
+    Every point's prediction is set against its wall time (``slowdown``: what the load
+    and waiting for a straggler added).
+    """
+    fit: dict[str, Any] = {}
+    for engine in sorted({p["engine"] for p in points if "task_cpu_s" in p}):
+        pts = [p for p in points if p.get("engine") == engine and "task_cpu_s" in p]
+        a = np.array([[values, p["chunks"], p["tasks"]] for p in pts], dtype=float)
+        y = np.array([p["task_cpu_s"] for p in pts])
+        if len(pts) < 3 or np.linalg.matrix_rank(a) < 3:
+            fit[engine] = {"fitted": False, "points": len(pts),
+                           "why": "needs 3 points varying the chunks and the tasks"}
+            continue
+        coef, *_ = np.linalg.lstsq(a, y, rcond=None)
+        rel = (a @ coef - y) / y
+        drv = np.array([p["driver_cpu_s"] for p in pts])
+        t0 = float(drv.mean())
+        rows = []
+        for p, task in zip(pts, a @ coef, strict=True):
+            own = t0 + task / min(p["workers"], cores)
+            rows.append({"tile": p["tile"], "chunks": p["chunks"], "workers": p["workers"],
+                         "tasks": p["tasks"], "task_cpu_s": p["task_cpu_s"],
+                         "driver_cpu_s": p["driver_cpu_s"], "model_s": own,
+                         "measured_s": p["seconds"], "slowdown": p["seconds"] / own,
+                         "load": p.get("load_before")})
+        fit[engine] = {"fitted": True, "points": len(pts), "t0_s": t0,
+                       "t0_spread_s": [float(drv.min()), float(drv.max())],
+                       "t_value_ns": float(coef[0] * 1e9), "t_chunk_ms": float(coef[1] * 1e3),
+                       "t_task_ms": float(coef[2] * 1e3),
+                       "task_cpu_rms_rel_residual": float(np.sqrt(np.mean(rel ** 2))),
+                       "task_cpu_max_rel_residual": float(np.max(np.abs(rel))), "rows": rows}
+    return fit
+
+
+def own_cores_table(fit: dict[str, Any]) -> str:
+    """:func:`fit_own_cores` as text."""
+    lines = []
+    for engine, f in fit.items():
+        if not f.get("fitted"):
+            lines.append(f"{engine}: not fitted ({f.get('why')})")
+            continue
+        lo, hi = f["t0_spread_s"]
+        lines.append(f"{engine} (CPU times): t0 = {f['t0_s']:.2f} s ({lo:.2f}-{hi:.2f}), t_value = "
+                     f"{f['t_value_ns']:.2f} ns, t_chunk = {f['t_chunk_ms']:.1f} ms, t_task = "
+                     f"{f['t_task_ms']:.0f} ms; task CPU residuals rms "
+                     f"{f['task_cpu_rms_rel_residual']:.1%}, max {f['task_cpu_max_rel_residual']:.1%}")
+        lines.append("  tile  chunks  workers  tasks  task_cpu  driver_cpu  own_cores_s  wall_s"
+                     "  slowdown  load")
+        for r in f["rows"]:
+            lines.append(f"  {r['tile'][0]:4d}  {r['chunks']:6d}  {r['workers']:7d}  "
+                         f"{r['tasks']:5d}  {r['task_cpu_s']:8.1f}  {r['driver_cpu_s']:10.1f}  "
+                         f"{r['model_s']:11.1f}  {r['measured_s']:6.1f}  {r['slowdown']:8.2f}"
+                         f"  {(r['load'] or 0):4.1f}")
+    return "\n".join(lines)
 
 
 def model_table(fit: dict[str, Any]) -> str:
@@ -489,11 +602,15 @@ def model_table(fit: dict[str, Any]) -> str:
         lines.append(f"{engine}: t0 = {f['t0_s']:.2f} s, t_chunk = {f['t_chunk_s'] * 1e3:.1f} ms, "
                      f"t_value = {f['t_value_ns']:.2f} ns; residuals rms "
                      f"{f['rms_rel_residual']:.1%}, max {f['max_rel_residual']:.1%}")
-        lines.append("  tile  chunks  workers  load  measured_s  model_s   rel")
+        lines.append("  tile  chunks  workers  load  measured_s  model_s     rel   cpu_s  cores")
         for r in f["residuals"]:
+            # cores: the CPU time of the whole contender process (and its workers) over its
+            # wall time - how much of the machine the point got on a shared machine
+            cpu, wall = r.get("cpu_s"), r.get("wall_s")
+            cores = f"{cpu / wall:5.2f}" if cpu and wall else "    -"
             lines.append(f"  {r['tile'][0]:4d}  {r['chunks']:6d}  {r['workers']:7d}  "
                          f"{(r['load'] or 0):4.1f}  {r['measured_s']:10.2f}  {r['model_s']:7.2f}"
-                         f"  {r['rel']:+.1%}")
+                         f"  {r['rel']:+6.1%}  {cpu or 0:6.1f}  {cores}")
     return "\n".join(lines)
 
 

@@ -76,3 +76,31 @@ def test_variants_agree_on_a_small_store(tmp_path: Path) -> None:
         assert math.isclose(inc["error"], st["error"], abs_tol=1e-6)
     assert 0 < st["error"] <= 0.05
     assert np.all(np.array(st["ranks"]) >= 1)
+
+
+def test_fit_own_cores_recovers_the_cpu_terms_and_states_the_slowdown() -> None:
+    """From task and driver CPU times: the constants back, and a point that waited (its wall
+    time twice the model's on cores of its own) shows a slowdown of 2."""
+    values, cores = 1e8, 2
+    t_value, t_chunk, t_task, t0 = 2e-8, 0.05, 0.3, 1.5
+    points = []
+    for chunks in (576, 144, 36, 16):
+        for workers in (1, 2):
+            tasks = 6 * workers
+            task_cpu = t_value * values + t_chunk * chunks + t_task * tasks
+            own = t0 + task_cpu / workers
+            points.append({"engine": "local", "tile": [96 // int(chunks ** 0.5)] * 2,
+                           "chunks": chunks, "workers": workers, "tasks": tasks,
+                           "task_cpu_s": task_cpu, "driver_cpu_s": t0,
+                           "seconds": own * (2.0 if chunks == 16 else 1.0)})
+    f = bench.fit_own_cores(points, values, cores)["local"]
+    assert f["fitted"] and f["points"] == 8
+    assert f["t_value_ns"] == pytest.approx(20.0, rel=1e-6)
+    assert f["t_chunk_ms"] == pytest.approx(50.0, rel=1e-6)
+    assert f["t_task_ms"] == pytest.approx(300.0, rel=1e-6)
+    slow = {(r["chunks"], r["workers"]): r["slowdown"] for r in f["rows"]}
+    assert slow[(16, 1)] == pytest.approx(2.0) and slow[(576, 2)] == pytest.approx(1.0)
+    assert "t_task = 300 ms" in bench.own_cores_table({"local": f})
+    # one worker count only: the per-task term cannot be told from the value term
+    assert not bench.fit_own_cores([p for p in points if p["workers"] == 1], values,
+                                   cores)["local"]["fitted"]
