@@ -570,13 +570,19 @@ def fit_own_cores(points: list[dict[str, Any]], values: float, cores: int) -> di
     return fit
 
 
+def _fitted(fit: dict[str, Any], lines: list[str]) -> Any:
+    """The fitted engines of ``fit``; a line in ``lines`` for each one that is not."""
+    for engine, f in fit.items():
+        if f.get("fitted"):
+            yield engine, f
+        else:
+            lines.append(f"{engine}: not fitted ({f.get('why')})")
+
+
 def own_cores_table(fit: dict[str, Any]) -> str:
     """:func:`fit_own_cores` as text."""
-    lines = []
-    for engine, f in fit.items():
-        if not f.get("fitted"):
-            lines.append(f"{engine}: not fitted ({f.get('why')})")
-            continue
+    lines: list[str] = []
+    for engine, f in _fitted(fit, lines):
         lo, hi = f["t0_spread_s"]
         lines.append(f"{engine} (CPU times): t0 = {f['t0_s']:.2f} s ({lo:.2f}-{hi:.2f}), t_value = "
                      f"{f['t_value_ns']:.2f} ns, t_chunk = {f['t_chunk_ms']:.1f} ms, t_task = "
@@ -594,11 +600,8 @@ def own_cores_table(fit: dict[str, Any]) -> str:
 
 def model_table(fit: dict[str, Any]) -> str:
     """The fit as text: constants per engine, then every point against the model."""
-    lines = []
-    for engine, f in fit.items():
-        if not f.get("fitted"):
-            lines.append(f"{engine}: not fitted ({f.get('why')})")
-            continue
+    lines: list[str] = []
+    for engine, f in _fitted(fit, lines):
         lines.append(f"{engine}: t0 = {f['t0_s']:.2f} s, t_chunk = {f['t_chunk_s'] * 1e3:.1f} ms, "
                      f"t_value = {f['t_value_ns']:.2f} ns; residuals rms "
                      f"{f['rms_rel_residual']:.1%}, max {f['max_rel_residual']:.1%}")
