@@ -359,11 +359,12 @@ def sequential(out: str, size: int, blas: str) -> dict[str, Any]:
             "rows": [_job_row(r) for r in rows]}
 
 
-def _timed_task(fn: Any, *args: Any, **kwargs: Any) -> tuple[Any, float]:
-    """``fn``'s result and the CPU time of the thread that ran it (a task on one core)."""
-    t = time.thread_time()
+def _timed_task(fn: Any, *args: Any, **kwargs: Any) -> tuple[Any, float, float]:
+    """``fn``'s result, the CPU time of the thread that ran it and of its whole process
+    meanwhile (in a one-thread dask worker: the task with zarr's decoding threads)."""
+    t, c = time.thread_time(), time.process_time()
     res = fn(*args, **kwargs)
-    return res, time.thread_time() - t
+    return res, time.thread_time() - t, time.process_time() - c
 
 
 def timed_engine(inner: Any) -> Any:
@@ -375,10 +376,12 @@ def timed_engine(inner: Any) -> Any:
             self.workers, self.distributed = inner.workers, inner.distributed
             self.tasks_per_worker = inner.tasks_per_worker
             self.task_cpu: list[float] = []
+            self.task_process_cpu: list[float] = []
 
         def run(self, fn, args, on_result, progress=None, label="pass", shared=None):  # type: ignore[no-untyped-def]
-            def put(i: int, res: tuple[Any, float]) -> None:
+            def put(i: int, res: tuple[Any, float, float]) -> None:
                 self.task_cpu.append(res[1])
+                self.task_process_cpu.append(res[2])
                 on_result(i, res[0])
 
             inner.run(_timed_task, [(fn, *a) for a in args], put, progress, label, shared)
@@ -395,9 +398,12 @@ def timed_engine(inner: Any) -> Any:
 def timing(store: str, engine: str, workers: int) -> dict[str, Any]:
     """One point of the time model: the streamed TT-SVD of ``store`` on one engine.
 
-    Besides the wall time: the CPU time of the tasks (each on its own thread: what the
-    workers share) and of the driver outside them (what no worker can take over), from
-    which the time on ``workers`` cores of their own follows whatever the machine's load.
+    Besides the wall time, CPU times that the machine's load hardly moves: ``work_cpu_s``,
+    what the workers share (the tasks, with the threads zarr decodes chunks on), and
+    ``serial_cpu_s``, the driver's main thread outside the tasks (eigendecompositions,
+    sums, the in-core tail: what no worker takes over). In this process the work is the
+    process's CPU time less the serial part; on dask, the workers' process CPU time during
+    each task (one thread per worker, so one task at a time).
     """
     import warnings
 
@@ -410,7 +416,7 @@ def timing(store: str, engine: str, workers: int) -> dict[str, Any]:
     extra: dict[str, Any] = {}
     if engine == "local":
         eng = timed_engine(LocalEngine(workers))
-        t0, c0 = time.perf_counter(), time.process_time()
+        t0, c0, m0 = time.perf_counter(), time.process_time(), time.thread_time()
         tt = tt_svd_store(st, 0.05, engine=eng)
     else:
         from distributed import Client, LocalCluster
@@ -421,15 +427,21 @@ def timing(store: str, engine: str, workers: int) -> dict[str, Any]:
             extra["t_cluster_start_s"] = time.perf_counter() - t_up
             client.run(lambda: __import__("ttcore.scale"))  # imports, not counted
             eng = timed_engine(DaskEngine(client))
-            t0, c0 = time.perf_counter(), time.process_time()
+            t0, c0, m0 = time.perf_counter(), time.process_time(), time.thread_time()
             tt = tt_svd_store(st, 0.05, engine=eng)
-    seconds, cpu = time.perf_counter() - t0, time.process_time() - c0
+    seconds, cpu, main = (time.perf_counter() - t0, time.process_time() - c0,
+                          time.thread_time() - m0)
     task_cpu = float(sum(eng.task_cpu))
-    # the driver's own CPU time: in process the tasks' threads are part of process_time
-    driver_cpu = cpu - task_cpu if engine == "local" else cpu
+    if engine == "local":
+        # LocalEngine(1) runs its tasks on the calling thread, LocalEngine(2) on a pool's
+        serial = main - (task_cpu if workers == 1 else 0.0)
+        work = cpu - serial
+    else:
+        serial, work = main, float(sum(eng.task_process_cpu))
     return {"engine": engine, "workers": workers, "tile": list(st.tile_shape),
             "chunks": len(st.tiles()), "seconds": seconds, "tasks": len(eng.task_cpu),
-            "task_cpu_s": task_cpu, "driver_cpu_s": driver_cpu,
+            "task_cpu_s": task_cpu, "work_cpu_s": work, "serial_cpu_s": serial,
+            "driver_cpu_s": cpu,
             "ranks": list(tt.ranks), "error": tt.error, **extra}
 
 
@@ -469,7 +481,7 @@ def part_model(args: argparse.Namespace) -> dict[str, Any]:
         for engine, workers in ENGINES:
             if any(p.get("size") == size and p.get("tile_arg") == tile
                    and p.get("engine") == engine and p.get("workers") == workers
-                   and "task_cpu_s" in p for p in points):
+                   and "work_cpu_s" in p for p in points):
                 continue
             load = os.getloadavg()[0]
             res = _measured([sys.executable, str(Path(__file__)), "timing", "--store",
@@ -533,40 +545,40 @@ def fit_model(points: list[dict[str, Any]], values: float, cores: int) -> dict[s
 def fit_own_cores(points: list[dict[str, Any]], values: float, cores: int) -> dict[str, Any]:
     """The model from CPU times, which the machine's load hardly moves: per engine,
 
-    ``task CPU = t_value values + t_chunk chunks + t_task tasks`` (least squares: the work
-    the workers share) and ``t0`` = the driver's CPU time outside the tasks (its mean),
+    ``work = t_value values + t_chunk chunks + t_task tasks`` (least squares: the CPU time
+    the workers share) and ``t0`` = the serial CPU time of the driver (its mean),
     so that on ``workers`` cores of their own
     ``T = t0 + (t_value values + t_chunk chunks + t_task tasks) / min(workers, cores)``.
     Every point's prediction is set against its wall time (``slowdown``: what the load
     and waiting for a straggler added).
     """
     fit: dict[str, Any] = {}
-    for engine in sorted({p["engine"] for p in points if "task_cpu_s" in p}):
-        pts = [p for p in points if p.get("engine") == engine and "task_cpu_s" in p]
+    for engine in sorted({p["engine"] for p in points if "work_cpu_s" in p}):
+        pts = [p for p in points if p.get("engine") == engine and "work_cpu_s" in p]
         a = np.array([[values, p["chunks"], p["tasks"]] for p in pts], dtype=float)
-        y = np.array([p["task_cpu_s"] for p in pts])
+        y = np.array([p["work_cpu_s"] for p in pts])
         if len(pts) < 3 or np.linalg.matrix_rank(a) < 3:
             fit[engine] = {"fitted": False, "points": len(pts),
                            "why": "needs 3 points varying the chunks and the tasks"}
             continue
         coef, *_ = np.linalg.lstsq(a, y, rcond=None)
         rel = (a @ coef - y) / y
-        drv = np.array([p["driver_cpu_s"] for p in pts])
+        drv = np.array([p["serial_cpu_s"] for p in pts])
         t0 = float(drv.mean())
         rows = []
         for p, task in zip(pts, a @ coef, strict=True):
             own = t0 + task / min(p["workers"], cores)
             rows.append({"tile": p["tile"], "chunks": p["chunks"], "workers": p["workers"],
-                         "tasks": p["tasks"], "task_cpu_s": p["task_cpu_s"],
-                         "driver_cpu_s": p["driver_cpu_s"], "model_s": own,
+                         "tasks": p["tasks"], "work_cpu_s": p["work_cpu_s"],
+                         "serial_cpu_s": p["serial_cpu_s"], "model_s": own,
                          "measured_s": p["seconds"], "slowdown": p["seconds"] / own,
                          "load": p.get("load_before")})
         fit[engine] = {"fitted": True, "points": len(pts), "t0_s": t0,
                        "t0_spread_s": [float(drv.min()), float(drv.max())],
                        "t_value_ns": float(coef[0] * 1e9), "t_chunk_ms": float(coef[1] * 1e3),
                        "t_task_ms": float(coef[2] * 1e3),
-                       "task_cpu_rms_rel_residual": float(np.sqrt(np.mean(rel ** 2))),
-                       "task_cpu_max_rel_residual": float(np.max(np.abs(rel))), "rows": rows}
+                       "work_rms_rel_residual": float(np.sqrt(np.mean(rel ** 2))),
+                       "work_max_rel_residual": float(np.max(np.abs(rel))), "rows": rows}
     return fit
 
 
@@ -586,13 +598,13 @@ def own_cores_table(fit: dict[str, Any]) -> str:
         lo, hi = f["t0_spread_s"]
         lines.append(f"{engine} (CPU times): t0 = {f['t0_s']:.2f} s ({lo:.2f}-{hi:.2f}), t_value = "
                      f"{f['t_value_ns']:.2f} ns, t_chunk = {f['t_chunk_ms']:.1f} ms, t_task = "
-                     f"{f['t_task_ms']:.0f} ms; task CPU residuals rms "
-                     f"{f['task_cpu_rms_rel_residual']:.1%}, max {f['task_cpu_max_rel_residual']:.1%}")
-        lines.append("  tile  chunks  workers  tasks  task_cpu  driver_cpu  own_cores_s  wall_s"
+                     f"{f['t_task_ms']:.0f} ms; work residuals rms "
+                     f"{f['work_rms_rel_residual']:.1%}, max {f['work_max_rel_residual']:.1%}")
+        lines.append("  tile  chunks  workers  tasks  work_cpu  serial_cpu  own_cores_s  wall_s"
                      "  slowdown  load")
         for r in f["rows"]:
             lines.append(f"  {r['tile'][0]:4d}  {r['chunks']:6d}  {r['workers']:7d}  "
-                         f"{r['tasks']:5d}  {r['task_cpu_s']:8.1f}  {r['driver_cpu_s']:10.1f}  "
+                         f"{r['tasks']:5d}  {r['work_cpu_s']:8.1f}  {r['serial_cpu_s']:10.1f}  "
                          f"{r['model_s']:11.1f}  {r['measured_s']:6.1f}  {r['slowdown']:8.2f}"
                          f"  {(r['load'] or 0):4.1f}")
     return "\n".join(lines)

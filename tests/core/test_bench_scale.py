@@ -91,7 +91,7 @@ def test_fit_own_cores_recovers_the_cpu_terms_and_states_the_slowdown() -> None:
             own = t0 + task_cpu / workers
             points.append({"engine": "local", "tile": [96 // int(chunks ** 0.5)] * 2,
                            "chunks": chunks, "workers": workers, "tasks": tasks,
-                           "task_cpu_s": task_cpu, "driver_cpu_s": t0,
+                           "work_cpu_s": task_cpu, "serial_cpu_s": t0,
                            "seconds": own * (2.0 if chunks == 16 else 1.0)})
     f = bench.fit_own_cores(points, values, cores)["local"]
     assert f["fitted"] and f["points"] == 8
