@@ -62,6 +62,20 @@ def test_too_small_budget_exits_2_before_any_work(tmp_path, capsys, monkeypatch)
     assert main(["compress", str(st.path), "-o", str(out), "--memory", "lots", "-q"]) == 2
 
 
+def test_a_plan_refused_for_a_converted_input_names_the_input_not_the_cache(tmp_path, capsys):
+    from ttcore.btf import BTF, bonn81, save_ubo2003
+
+    data = np.random.default_rng(2).integers(0, 256, (2, 2, 3, 81, 81), dtype=np.uint8)
+    src = save_ubo2003(BTF(data, bonn81(), bonn81(), name="m"), tmp_path / "walls.zip",
+                       format="png")
+    out = tmp_path / "m.ttbtf"
+    assert main(["compress", str(src), "-o", str(out), "--memory", "4kB", "-q"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[0].startswith("ttbtf: error: ") and "walls.zip" in err[0], err
+    assert ".zarr" not in err[0], err          # the cache's key is no name a user knows
+    assert not out.exists()
+
+
 def test_batch_writes_a_summary_and_resumes(tmp_path, capsys):
     inputs = [str(_store(tmp_path / f"m{i}.zarr", i).path) for i in range(2)]
     out = tmp_path / "out"

@@ -412,14 +412,19 @@ def cached_store(btf: BTF, source: str | os.PathLike[str] | None = None,
              else {"name": btf.name, "provenance": _jsonable(btf.provenance)})
     key = cache.make_key("zarr-store", ident, _jsonable(params or {}))
     path = cache.cache_dir("stores") / f"{key}{SUFFIX}"
+    store = None
     if is_store(path):
         try:
             store = BTFStore(path)
             if store.shape == btf.shape:
                 log.info("cached store %s", path)
-                return store
+            else:
+                store = None
         except BTFFormatError as exc:
             log.warning("ignoring unusable cached store %s: %s", path, exc)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    save_zarr(btf, path, progress)
-    return BTFStore(path)
+    if store is None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        save_zarr(btf, path, progress)
+        store = BTFStore(path)
+    store.label = src.name if src is not None else btf.name  # what the user gave, not the key
+    return store
