@@ -17,17 +17,9 @@ import numpy as np
 from matplotlib.backends.backend_qtagg import FigureCanvasQTAgg
 from matplotlib.figure import Figure
 from qtpy.QtCore import Signal
-from qtpy.QtWidgets import (
-    QCheckBox,
-    QFrame,
-    QHBoxLayout,
-    QLabel,
-    QProgressBar,
-    QPushButton,
-    QScrollArea,
-    QVBoxLayout,
-    QWidget,
-)
+from qtpy.QtWidgets import QCheckBox, QHBoxLayout, QLabel, QVBoxLayout, QWidget
+
+from .widgets import button, progress_bar, scroll_area, set_progress
 
 __all__ = ["ErrorMapsWidget", "MapRow"]
 
@@ -94,13 +86,9 @@ class ErrorMapsWidget(QWidget):
         lay.addLayout(top)
         busy = QHBoxLayout()
         self.busy_label = QLabel()
-        self.busy_bar = QProgressBar()
-        self.busy_bar.setRange(0, 1000)
-        self.busy_bar.setToolTip("Progress of the angular error maps being computed")
-        self.busy_cancel = QPushButton("Cancel")
-        self.busy_cancel.setToolTip("Stop computing the angular maps (the old ones stay, "
-                                    "marked as such)")
-        self.busy_cancel.clicked.connect(self.cancel_requested)
+        self.busy_bar = progress_bar("Progress of the angular error maps being computed")
+        self.busy_cancel = button("Cancel", "Stop computing the angular maps (the old ones "
+                                  "stay, marked as such)", self.cancel_requested)
         busy.addWidget(self.busy_label)
         busy.addWidget(self.busy_bar, 1)
         busy.addWidget(self.busy_cancel)
@@ -110,10 +98,7 @@ class ErrorMapsWidget(QWidget):
         self.canvas.setToolTip("Left: error per texel at the chosen view and light (click a "
                                "texel). Right: error over all views x lights.")
         # each method's row keeps a readable height; more rows than fit scroll
-        self.area = QScrollArea()
-        self.area.setWidgetResizable(True)
-        self.area.setFrameShape(QFrame.Shape.NoFrame)
-        self.area.setWidget(self.canvas)
+        self.area = scroll_area(self.canvas, frame=False)
         lay.addWidget(self.area, 1)
         self.texel: tuple[int, int] = (0, 0)
         self.encoding = "srgb8"
@@ -180,7 +165,7 @@ class ErrorMapsWidget(QWidget):
             w.setVisible(on)
         if fraction is not None:
             self.busy_label.setText(f"Angular maps: {message}")
-            self.busy_bar.setValue(int(1000 * fraction))
+            set_progress(self.busy_bar, fraction)
 
     def set_shared(self, shared: bool) -> None:
         self.shared = bool(shared)

@@ -10,19 +10,10 @@ click until the work has stopped.
 from __future__ import annotations
 
 from qtpy.QtCore import QTimer
-from qtpy.QtWidgets import (
-    QFrame,
-    QGridLayout,
-    QHBoxLayout,
-    QLabel,
-    QProgressBar,
-    QPushButton,
-    QScrollArea,
-    QVBoxLayout,
-    QWidget,
-)
+from qtpy.QtWidgets import QFrame, QGridLayout, QHBoxLayout, QLabel, QVBoxLayout, QWidget
 
 from .jobs import CANCELLED, DONE, FAILED, QUEUED, RUNNING, Job, JobManager, format_seconds
+from .widgets import button, progress_bar, scroll_area, set_progress
 
 __all__ = ["JobsPanel", "status_text"]
 
@@ -54,15 +45,12 @@ class _JobRow(QFrame):
         self.title = QLabel(job.title)
         self.title.setToolTip(job.title)
         self.title.setWordWrap(True)
-        self.bar = QProgressBar()
-        self.bar.setRange(0, 1000)
+        self.bar = progress_bar("Progress of this job")
         self.bar.setTextVisible(True)
-        self.bar.setToolTip("Progress of this job")
         self.status = QLabel()
         self.status.setWordWrap(True)
-        self.cancel = QPushButton("Cancel")
-        self.cancel.setToolTip("Stop this job; it leaves no result and no file")
-        self.cancel.clicked.connect(lambda: manager.cancel(job))
+        self.cancel = button("Cancel", "Stop this job; it leaves no result and no file",
+                             lambda: manager.cancel(job))
         lay.addWidget(self.title, 0, 0, 1, 2)
         lay.addWidget(self.bar, 1, 0)
         lay.addWidget(self.cancel, 1, 1)
@@ -72,7 +60,7 @@ class _JobRow(QFrame):
 
     def refresh(self) -> None:
         job = self.job
-        self.bar.setValue(int(1000 * job.fraction))
+        set_progress(self.bar, job.fraction)
         self.bar.setFormat("cancelling..." if job.cancelling else f"{100 * job.fraction:.0f}%")
         text = status_text(job)
         self.status.setText(text)
@@ -98,17 +86,13 @@ class JobsPanel(QWidget):
         self._rows = QVBoxLayout(self._rows_host)
         self._rows.setContentsMargins(0, 0, 0, 0)
         self._rows.addStretch(1)
-        self.area = QScrollArea()
-        self.area.setWidgetResizable(True)
-        self.area.setWidget(self._rows_host)
+        self.area = scroll_area(self._rows_host)
         lay.addWidget(self.area, 1)
         bottom = QHBoxLayout()
-        self.cancel_all = QPushButton("Cancel all")
-        self.cancel_all.setToolTip("Cancel every queued and running job (Ctrl+.)")
-        self.cancel_all.clicked.connect(self._cancel_all)
-        self.clear = QPushButton("Clear finished")
-        self.clear.setToolTip("Remove finished, failed and cancelled jobs from this list")
-        self.clear.clicked.connect(self.clear_finished)
+        self.cancel_all = button("Cancel all", "Cancel every queued and running job (Ctrl+.)",
+                                 self._cancel_all)
+        self.clear = button("Clear finished", "Remove finished, failed and cancelled jobs from "
+                            "this list", self.clear_finished)
         bottom.addWidget(self.cancel_all)
         bottom.addWidget(self.clear)
         lay.addLayout(bottom)
