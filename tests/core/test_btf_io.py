@@ -687,3 +687,22 @@ def test_a_killed_cache_write_is_cleaned_up_by_the_next_one(tmp_path: Path,
     np.testing.assert_array_equal(load(tmp_path / "stack").data, data)
     assert not (cache_home / "btf" / left[0]).exists()
     assert {p.suffix for p in _cached_files(cache_home)} == {".npy", ".json"}
+
+
+def test_a_store_and_its_layout_agree_on_sizes_and_tiles(tmp_path):
+    pytest.importorskip("zarr")
+    from ttcore.btf import zarrstore
+
+    btf = ttcore.btf.default(size=10)
+    zarrstore.save_zarr(btf, tmp_path / "m.zarr", tile=4)
+    store = zarrstore.open_store(tmp_path / "m.zarr")
+    planned = zarrstore.Layout.of(btf, tile=4)    # the layout before the store is written
+    assert (store.shape, store.dtype, store.tile_shape) == (planned.shape, planned.dtype,
+                                                            planned.tile_shape)
+    for geometry in (store, planned):
+        assert geometry.nbytes == btf.data.nbytes
+        assert geometry.tile_bytes == 4 * 4 * 3 * 81 * 81 * btf.data.itemsize
+        tiles = geometry.tiles()
+        assert len(tiles) == 9 and sum(t.texels for t in tiles) == 100
+        assert (tiles[0].key, tiles[-1].key) == ((slice(0, 4), slice(0, 4)),
+                                                 (slice(8, 10), slice(8, 10)))

@@ -54,8 +54,34 @@ DEFAULT_TILE = 16
 _DTYPES = ("uint8", "float16", "float32")
 
 
+class _Chunked:
+    """What a store and its :class:`Layout` share: the sizes that follow from the shape,
+    the dtype and the chunks (``tile_shape`` texels in x and y, whole along c, v, l)."""
+
+    shape: tuple[int, int, int, int, int]
+    dtype: np.dtype
+    tile_shape: tuple[int, int]
+
+    @property
+    def nbytes(self) -> int:
+        """Bytes of the uncompressed array (what a pass reads, decoded)."""
+        return math.prod(self.shape) * self.dtype.itemsize
+
+    @property
+    def tile_bytes(self) -> int:
+        """Bytes of the largest decoded chunk."""
+        return math.prod(self.tile_shape) * math.prod(self.shape[2:]) * self.dtype.itemsize
+
+    def tiles(self) -> list[Tile]:
+        """Every chunk, x-major (the rows of a TT unfolding in tile order)."""
+        X, Y = self.shape[:2]
+        tx, ty = self.tile_shape
+        return [Tile(x, min(X, x + tx), y, min(Y, y + ty))
+                for x in range(0, X, tx) for y in range(0, Y, ty)]
+
+
 @dataclass(frozen=True)
-class Layout:
+class Layout(_Chunked):
     """The geometry of a store (what a plan needs), for a store or one not yet written."""
 
     label: str
@@ -69,16 +95,6 @@ class Layout:
         shape = btf.shape
         return cls(btf.name, shape, np.dtype(str(btf.data.dtype)),
                    (min(tile, shape[0]), min(tile, shape[1])))
-
-    @property
-    def nbytes(self) -> int:
-        """Bytes of the uncompressed array (what a pass reads, decoded)."""
-        return math.prod(self.shape) * self.dtype.itemsize
-
-    @property
-    def tile_bytes(self) -> int:
-        """Bytes of the largest decoded chunk."""
-        return math.prod(self.tile_shape) * math.prod(self.shape[2:]) * self.dtype.itemsize
 
 
 @dataclass(frozen=True)
@@ -109,7 +125,7 @@ def is_store(path: str | os.PathLike[str]) -> bool:
     return p.is_dir() and (p.suffix.lower() == SUFFIX or (p / "zarr.json").is_file())
 
 
-class BTFStore:
+class BTFStore(_Chunked):
     """A BTF in a chunked zarr store, read tile by tile.
 
     Parameters
@@ -156,6 +172,8 @@ class BTFStore:
             raise BTFFormatError(self.path, f"{len(self.views)} views and {len(self.lights)} "
                                  f"lights in the metadata, array shape {arr.shape}")
         self.array = arr
+        self.shape = tuple(int(n) for n in arr.shape)  # type: ignore[assignment]
+        self.dtype = np.dtype(str(arr.dtype))
         self.encoding: str = meta.get("encoding", "srgb8")
         if self.encoding not in ("srgb8", "linear"):
             raise BTFFormatError(self.path, f"unknown encoding {self.encoding!r}")
@@ -166,26 +184,8 @@ class BTFStore:
 
     # ---- description
     @property
-    def shape(self) -> tuple[int, int, int, int, int]:
-        return tuple(int(s) for s in self.array.shape)  # type: ignore[return-value]
-
-    @property
-    def dtype(self) -> np.dtype:
-        return np.dtype(str(self.array.dtype))
-
-    @property
     def layout(self) -> Layout:
         return Layout(self.path.name, self.shape, self.dtype, self.tile_shape)
-
-    @property
-    def nbytes(self) -> int:
-        """Bytes of the uncompressed array (what a pass reads, decoded)."""
-        return self.layout.nbytes
-
-    @property
-    def tile_bytes(self) -> int:
-        """Bytes of the largest decoded chunk."""
-        return self.layout.tile_bytes
 
     @property
     def peak(self) -> float:
@@ -199,13 +199,6 @@ class BTFStore:
     def __repr__(self) -> str:
         return (f"BTFStore({str(self.path)!r}, shape={self.shape}, dtype={self.dtype}, "
                 f"tiles={self.tile_shape})")
-
-    def tiles(self) -> list[Tile]:
-        """Every chunk, x-major (the rows of a TT unfolding in tile order)."""
-        X, Y = self.shape[:2]
-        tx, ty = self.tile_shape
-        return [Tile(x, min(X, x + tx), y, min(Y, y + ty))
-                for x in range(0, X, tx) for y in range(0, Y, ty)]
 
     def read(self, tile: Tile) -> np.ndarray:
         """One chunk as ``(x1 - x0, y1 - y0, C, V, L)`` in the store's dtype."""
