@@ -37,7 +37,7 @@ import numpy as np
 import OpenImageIO as oiio
 
 from .._atomic import AtomicOutput, scratch_folder
-from ..progress import ProgressCallback, report
+from ..progress import ProgressCallback, report, scaled
 from .cache import ArrayBuilder, fingerprint, lookup, make_key
 from .dataset import BTF
 from .directions import Directions
@@ -499,6 +499,28 @@ def decode_grid(source: Source, grid: dict[tuple[int, int], str], out: np.ndarra
     finally:
         stop.set()
         pool.shutdown(wait=True, cancel_futures=True)
+
+
+def read_grid(source: Source, grid: dict[tuple[int, int], str], key: str | None,
+              dec: Decoding, dtype: type[np.generic], *, views: Directions,
+              lights: Directions, encoding: str, name: str, reader: str, kind: str,
+              label: str, provenance: dict[str, Any], progress: ProgressCallback | None
+              ) -> BTF:
+    """A reader's last step: every image of ``grid`` decoded (:func:`decode_grid`) into a
+    new ``(X, Y, C, V, L)`` array of ``dtype`` (cached under ``key``, see
+    :class:`~ttcore.btf.cache.ArrayBuilder`) and wrapped as a BTF.
+
+    ``kind`` and ``label`` name the source in messages (``"UBO2003 material"``,
+    ``"wool.zip"``); the provenance is ``reader``, :func:`describe_source`, the reader's
+    own ``provenance`` entries, then the crop's.
+    """
+    r = dec.region
+    shape = (r.nx, r.ny, dec.channels, len(views), len(lights))
+    with ArrayBuilder(key, shape, dtype, f"{kind} {label}") as b:
+        decode_grid(source, grid, b.array, dec, scaled(progress, 0.0, 0.99),
+                    what=f"decoding {label}:")
+        prov = {"reader": reader, **describe_source(source), **provenance, **r.describe()}
+        return finish(b, views, lights, encoding, name, prov)
 
 
 def describe_source(source: Source) -> dict[str, Any]:

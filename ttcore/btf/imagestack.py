@@ -61,9 +61,8 @@ from typing import Any, Literal
 
 import numpy as np
 
-from ..progress import ProgressCallback, report, scaled
+from ..progress import ProgressCallback, report
 from . import _stack
-from .cache import ArrayBuilder
 from .dataset import BTF
 from .directions import Directions
 from .errors import BTFFormatError
@@ -368,16 +367,13 @@ def read_imagestack(path: str | os.PathLike[str], crop: _stack.Crop = None,
                 raise BTFFormatError(manifest, f"encoding must be 'srgb8' or 'linear', got "
                                                f"{encoding!r}")
             region = _stack.make_region(crop, step, info.width, info.height)
-            dec = _stack.Decoding(region, info, channels, typedesc, scale)
-            shape = (region.nx, region.ny, channels, len(views), len(lights))
-            with ArrayBuilder(key, shape, dtype, f"image stack {folder.name}") as b:
-                _stack.decode_grid(src, grid, b.array, dec, scaled(progress, 0.0, 0.99),
-                                   what=f"decoding {folder.name}:")
-                prov = {"reader": READER, **_stack.describe_source(src),
-                        "manifest": manifest.name, "image_size": [info.width, info.height],
-                        "pixel_type": info.basetype, **region.describe()}
-                name = str(doc.get("name") or folder.name)
-                btf = _stack.finish(b, views, lights, encoding, name, prov)
+            btf = _stack.read_grid(
+                src, grid, key, _stack.Decoding(region, info, channels, typedesc, scale), dtype,
+                views=views, lights=lights, encoding=encoding,
+                name=str(doc.get("name") or folder.name), reader=READER,
+                kind="image stack", label=folder.name, progress=progress,
+                provenance={"manifest": manifest.name, "image_size": [info.width, info.height],
+                            "pixel_type": info.basetype})
         report(progress, 1.0, f"loaded {folder.name}")
         return btf
 

@@ -45,9 +45,8 @@ from typing import Literal
 
 import numpy as np
 
-from ..progress import ProgressCallback, report, scaled
+from ..progress import ProgressCallback, report
 from . import _stack
-from .cache import ArrayBuilder
 from .dataset import BTF
 from .directions import Directions, bonn81
 from .errors import BTFFormatError
@@ -242,15 +241,12 @@ def read_ubo2003(path: str | os.PathLike[str], crop: _stack.Crop = None,
                 raise BTFFormatError(p, f"{grid[(0, 0)]!r} has {info.channels} channels, "
                                         f"UBO2003 images are RGB (3)")
             region = _stack.make_region(crop, step, info.width, info.height)
-            dec = _stack.Decoding(region, info, 3, "uint8")
             dirs = bonn81()
-            shape = (region.nx, region.ny, 3, len(dirs), len(dirs))
-            with ArrayBuilder(key, shape, np.uint8, f"UBO2003 material {p.name}") as b:
-                _stack.decode_grid(src, grid, b.array, dec, scaled(progress, 0.0, 0.99),
-                                   what=f"decoding {p.name}:")
-                prov = {"reader": READER, **_stack.describe_source(src),
-                        "image_size": [info.width, info.height], **region.describe()}
-                btf = _stack.finish(b, dirs, dirs, "srgb8", _material_name(p), prov)
+            btf = _stack.read_grid(
+                src, grid, key, _stack.Decoding(region, info, 3, "uint8"), np.uint8,
+                views=dirs, lights=dirs, encoding="srgb8", name=_material_name(p),
+                reader=READER, kind="UBO2003 material", label=p.name, progress=progress,
+                provenance={"image_size": [info.width, info.height]})
         report(progress, 1.0, f"loaded {p.name}")
         return btf
 
