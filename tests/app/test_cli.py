@@ -84,6 +84,31 @@ def test_help_for_every_command(capsys):
     assert code == 2 and "COMMAND" in err
 
 
+def test_help_texts_name_the_methods_the_registry_lists(capsys):
+    import dataclasses
+
+    from ttbtf_app.cli.parser import build_parser
+
+    def helps() -> str:
+        parser = build_parser()
+        sub = next(a for a in parser._actions if a.choices and "compare" in a.choices)
+        return "\n".join([parser.format_help(), *(sub.choices[c].format_help()
+                                                  for c in ("compare", "bench", "compress"))])
+
+    before = helps()
+    assert "TT and PCA vs Tucker" in before and "N-SVD, TT(1), TT(2), PCA(1), PCA(2)" in before
+    # a fourth method with Table-1 rows, a sweep and an order-sensitive kernel shows up
+    extra = dataclasses.replace(ttcore.methods.get("tt"), name="tt4", short="TT4", position=9)
+    ttcore.methods.register(extra)
+    try:
+        after = " ".join(helps().split())
+    finally:
+        ttcore.methods.unregister("tt4")
+    assert "TT, PCA and TT4 vs Tucker" in after or "TT and PCA and TT4 vs Tucker" in after
+    assert "PCA(2), TT4(1), TT4(2))" in after and "TT/Tucker/PCA/TT4 sweeps" in after
+    assert "TT/TT4 mode order" in after
+
+
 def test_compress_prints_the_contract(tt_file):
     out, obj = tt_file
     assert KEYS <= obj.keys()

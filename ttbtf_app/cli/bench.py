@@ -32,6 +32,7 @@ from .common import (
     check_input,
     log,
     scaled,
+    shorts,
 )
 
 
@@ -306,12 +307,31 @@ def _table1_text(obj: dict[str, Any]) -> str:
     return "\n".join(out)
 
 
-#: ``ttbtf bench SUITE``: name -> (runner returning a JSON-able dict, help text).
-BENCH_SUITES: dict[str, tuple[Callable[[argparse.Namespace], dict[str, Any]], str]] = {
-    "quick": (bench_quick, "TT vs Tucker at the same eps on one BTF (seconds)"),
-    "table1": (bench_table1, "the paper's Table 1 (N-SVD, TT(1), TT(2)) for each material "
-               "(or INPUT), with TT/Tucker sweeps and charts in --out (full size by default: "
-               "hours; --size 32 takes minutes)"),
+def _table1_rows() -> str:
+    """Table 1's rows in words: ``N-SVD, TT(1), TT(2), ...`` (the baseline, then each method
+    with a match)."""
+    rivals = [m.table_name for m in ttcore.methods.all_methods() if m.match is not None]
+    return ", ".join([ttcore.methods.baseline().table_name,
+                      *(f"{r}({k})" for r in rivals for k in (1, 2))])
+
+
+def _quick_help() -> str:
+    return (f"{ttcore.methods.default().short} vs {ttcore.methods.baseline().short} at the "
+            "same eps on one BTF (seconds)")
+
+
+def _table1_help() -> str:
+    return (f"the paper's Table 1 ({_table1_rows()}) for each material (or INPUT), with "
+            f"{shorts(lambda m: m.sweep is not None)} sweeps and charts in --out (full size by "
+            "default: hours; --size 32 takes minutes)")
+
+
+#: ``ttbtf bench SUITE``: name -> (runner returning a JSON-able dict, its help text: made
+#: when the parser is, from the methods registered by then).
+BENCH_SUITES: dict[str, tuple[Callable[[argparse.Namespace], dict[str, Any]],
+                              Callable[[], str]]] = {
+    "quick": (bench_quick, _quick_help),
+    "table1": (bench_table1, _table1_help),
 }
 
 
@@ -334,12 +354,17 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
 
 
+def versus() -> str:
+    """What ``compare`` compares, from the registry: ``"TT and PCA vs Tucker"``."""
+    rivals = [m.short for m in ttcore.methods.all_methods() if m.match is not None]
+    return f"{' and '.join(rivals)} vs {ttcore.methods.baseline().short}"
+
+
 def add_compare(sub: Any, common: argparse.ArgumentParser) -> None:
     """The ``compare`` subcommand."""
     base = ttcore.methods.baseline()
     rivals = [m.short for m in ttcore.methods.all_methods() if m.match is not None]
-    p = sub.add_parser("compare", parents=[common],
-                       help=f"{' and '.join(rivals)} vs {base.short} on one BTF",
+    p = sub.add_parser("compare", parents=[common], help=f"{versus()} on one BTF",
                        description=f"Compress with {base.short} ({base.table_name}: HOSVD + 3 "
                        "HOOI iterations), then find the paper's two rows for "
                        f"{', '.join(rivals)}: (1) the smallest result with at least "
@@ -349,15 +374,18 @@ def add_compare(sub: Any, common: argparse.ArgumentParser) -> None:
     _add_input(p)
     g = p.add_mutually_exclusive_group()
     g.add_argument("--tucker-ratio", type=_finite, default=25.0, metavar="K",
-                   help="Tucker ranks of the paper's shape (R,R,3,r,r) for a K:1 compression "
-                   "ratio against 8-bit data (default 25, about the paper's N-SVD rows)")
+                   help=f"{base.short} ranks of the paper's shape (R,R,3,r,r) for a K:1 "
+                   "compression ratio against 8-bit data (default 25, about the paper's "
+                   f"{base.table_name} rows)")
     g.add_argument("--tucker-psnr", type=_finite, metavar="DB",
-                   help="paper-shaped Tucker ranks for at least this PSNR instead (slower: "
-                   "bounds from every mode's spectrum)")
+                   help=f"paper-shaped {base.short} ranks for at least this PSNR instead "
+                   "(slower: bounds from every mode's spectrum)")
     g.add_argument("--tucker-eps", type=_finite, metavar="E",
-                   help="Tucker tolerance instead (ranks chosen by truncated HOSVD)")
-    g.add_argument("--tucker-ranks", metavar="R,R,3,r,r", help="Tucker ranks instead")
-    p.add_argument("--order", metavar="x,y,c,v,l|auto", help="TT mode order (default x,y,c,v,l)")
+                   help=f"{base.short} tolerance instead (ranks chosen by truncated HOSVD)")
+    g.add_argument("--tucker-ranks", metavar="R,R,3,r,r", help=f"{base.short} ranks instead")
+    p.add_argument("--order", metavar="x,y,c,v,l|auto",
+                   help=f"{shorts(lambda m: m.order_sensitive)} mode order (default "
+                   "x,y,c,v,l)")
     p.set_defaults(func=cmd_compare)
 
 
@@ -365,7 +393,7 @@ def add_bench(sub: Any, common: argparse.ArgumentParser) -> None:
     """The ``bench`` subcommand."""
     p = sub.add_parser("bench", parents=[common], help="benchmarks",
                        description="Benchmarks. SUITE: " + "; ".join(
-                           f"{k}: {v[1]}" for k, v in BENCH_SUITES.items()),
+                           f"{k}: {v[1]()}" for k, v in BENCH_SUITES.items()),
                        epilog=EPILOG_INPUT)
     p.add_argument("suite", nargs="?", default="quick", choices=sorted(BENCH_SUITES),
                    metavar="SUITE", help="which benchmark (default quick)")
@@ -376,21 +404,24 @@ def add_bench(sub: Any, common: argparse.ArgumentParser) -> None:
                    "INPUT runs just that one)")
     t.add_argument("--out", metavar="DIR", help="write table1.md/.csv/.json, sweep CSVs and "
                    "charts (PNG, SVG) here")
+    base = ttcore.methods.baseline()
     t.add_argument("--tucker-psnr", type=_finite, default=30.0, metavar="DB",
-                   help="N-SVD ranks of the paper's shape for about this PSNR (default 30) ...")
+                   help=f"{base.table_name} ranks of the paper's shape for about this PSNR "
+                   "(default 30) ...")
     t.add_argument("--min-ratio", type=_finite, default=10.0, metavar="K",
                    help="... when they compress at least K:1 vs 8-bit data (default 10), ...")
     t.add_argument("--tucker-ratio", type=_finite, default=25.0, metavar="K",
                    help="... else the largest paper-shaped ranks within K:1 (default 25)")
-    t.add_argument("--tucker-ranks", metavar="R,R,3,r,r", help="N-SVD ranks instead; 'paper': "
-                   "the paper's ranks for each built-in material's UBO2003 analogue")
+    t.add_argument("--tucker-ranks", metavar="R,R,3,r,r", help=f"{base.table_name} ranks "
+                   "instead; 'paper': the paper's ranks for each built-in material's UBO2003 "
+                   "analogue")
     t.add_argument("--keep", metavar="DIR", help="save each material's decompositions here "
                    "(<material>_nsvd.ttbtf, _tt1, _tt2) so a row can be re-timed later")
     t.add_argument("--rows-from", metavar="FILE", help="take the table rows of materials "
                    "found in this earlier run's table1.json (or --out folder) instead of "
                    "measuring them again; sweeps and charts still run")
     t.add_argument("--no-sweep", dest="sweep", action="store_false",
-                   help="only the table, no TT/Tucker sweeps")
+                   help=f"only the table, no {shorts(lambda m: m.sweep is not None)} sweeps")
     t.add_argument("--no-charts", dest="charts", action="store_false",
                    help="no PNG/SVG charts (CSV and JSON still written)")
     for axis, flag, metavar in (("tolerance", "--sweep-eps", "E,E"),

@@ -34,6 +34,7 @@ from .common import (
     _progress,
     _rank_flag,
     _rank_flags,
+    shorts,
 )
 
 #: ``ttbtf compress --help``'s description.
@@ -199,7 +200,8 @@ def add_compress(sub: Any, common: argparse.ArgumentParser) -> None:
     p.add_argument("-o", "--output", metavar="OUT.ttbtf", help="output file (required)")
     _add_method(p)
     p.add_argument("--order", metavar="x,y,c,v,l|auto",
-                   help="TT mode order as axis names (default x,y,c,v,l, the paper's) or "
+                   help=f"{shorts(lambda m: m.order_sensitive)} mode order as axis names "
+                   "(default x,y,c,v,l, the paper's) or "
                    "'auto' (try orders on a down-sampled copy, keep the smallest)")
     p.add_argument("--storage", choices=("float16", "float32"), default="float16",
                    help="coefficient dtype in the file (default float16, as the paper)")

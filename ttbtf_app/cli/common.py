@@ -371,6 +371,12 @@ def _peak(m: dict[str, Any]) -> str:
 # ---- a method's tolerance and rank flags ------------------------------------------------
 
 
+def shorts(keep: Callable[[ttcore.methods.Method], bool], sep: str = "/") -> str:
+    """Short names of the listed methods ``keep`` picks, for help texts (e.g. the
+    order-sensitive ones: ``"TT"``)."""
+    return sep.join(m.short for m in ttcore.methods.all_methods() if keep(m))
+
+
 def _rank_flag(p: ttcore.methods.Param) -> str:
     """The command-line flag of a method's rank parameter: ``--ranks`` unless it has its own."""
     return p.flag or "--ranks"

@@ -52,7 +52,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="ttbtf",
         description="Compress and inspect bidirectional texture functions (BTFs) with the "
         "tensor train (TT-SVD) and, for comparison, Tucker / N-SVD (HOSVD + HOOI).",
-        epilog="Start with 'ttbtf compare' (TT vs Tucker on the built-in material), then "
+        epilog=f"Start with 'ttbtf compare' ({bench.versus()} on the built-in material), then "
         "'ttbtf compress -o m.ttbtf', 'ttbtf info m.ttbtf' and 'ttbtf decode m.ttbtf --slice "
         "40,40 -o s.png'. 'ttbtf COMMAND --help' explains each command. Shell completion: "
         "eval \"$(ttbtf --print-completion bash)\" (or zsh, tcsh).",

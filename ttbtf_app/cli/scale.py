@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from . import common
-from .common import UsageError
+from .common import UsageError, shorts
 
 #: ``ttbtf batch --help``'s description.
 BATCH_HELP = """\
@@ -199,7 +199,8 @@ def add_batch(sub: Any, common: argparse.ArgumentParser) -> None:
                    f"(default {methods.DEFAULT_EPS:g})")
     p.add_argument("--ranks", metavar="R,...", help="ranks instead of --eps (one setting)")
     p.add_argument("--size", type=int, metavar="N", help="texels a side of built-in materials")
-    p.add_argument("--order", metavar="x,y,c,v,l", help="TT mode order")
+    p.add_argument("--order", metavar="x,y,c,v,l",
+                   help=f"{shorts(lambda m: m.order_sensitive)} mode order")
     p.add_argument("--storage", choices=("float16", "float32"), default="float16",
                    help="coefficient dtype (default float16)")
     add_scale_options(p)
