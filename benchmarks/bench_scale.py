@@ -12,7 +12,8 @@ reports (``ru_maxrss`` of the child and its reaped children) belongs to one cont
     The same generator at 200 x 200 (a quarter: 2.7e9 values), TT-SVD at eps 0.05 three
     ways in one run: in-core (the store read into memory, :func:`ttcore.tt_svd`; once with
     the machine's BLAS threads and once with BLAS held to one thread), streamed from the
-    store in this process, and on a LocalCluster of 2 worker processes.
+    store in this process, and on a LocalCluster of 2 worker processes; first a probe of
+    one ``ssyrk`` on 1 and 2 BLAS threads (:func:`blas_probe`), the in-core's main cost.
 ``batch``
     ``ttbtf batch`` over the six synthetic materials at 128 x 128 (TT, eps 0.05) on a
     LocalCluster(2), against the same jobs one after another in one process: wall times
@@ -240,6 +241,29 @@ def variant(name: str, store: str, memory: str, max_rank: int) -> dict[str, Any]
             "error": tt.error, "methods": list(tt.methods), **extra}
 
 
+def blas_probe(rows: int = 336_000, repeat: int = 5) -> dict[str, Any]:
+    """``ssyrk`` of a ``(rows, 151)`` float32 block (the in-core TT-SVD's last-mode Gram, in
+    pieces like its own) on 1 and on 2 OpenBLAS threads, twice each, alternating: mean wall
+    and CPU time per call. On a loaded machine two threads spin waiting for each other, which
+    shows as CPU time far above one thread's for the same product."""
+    import scipy.linalg as sl
+    from threadpoolctl import threadpool_limits
+
+    a = np.asfortranarray(np.random.default_rng(0).random((rows, 151), dtype=np.float32).T)
+    out: dict[str, Any] = {"rows": rows, "load_before": os.getloadavg()[0]}
+    for n in (1, 2, 1, 2):
+        with threadpool_limits(n, user_api="blas"):
+            sl.blas.ssyrk(1.0, a)
+            t, c = time.perf_counter(), time.process_time()
+            for _ in range(repeat):
+                sl.blas.ssyrk(1.0, a)
+            out.setdefault(f"threads_{n}", []).append(
+                {"wall_s": (time.perf_counter() - t) / repeat,
+                 "cpu_s": (time.process_time() - c) / repeat})
+    out["load_after"] = os.getloadavg()[0]
+    return out
+
+
 def part_quarter(args: argparse.Namespace) -> dict[str, Any]:
     from ttcore.scale.budget import parse_size
 
@@ -247,6 +271,7 @@ def part_quarter(args: argparse.Namespace) -> dict[str, Any]:
     st, t_gen = _store(path, 200)
     if args.only_store:
         return {"store": str(path), "shape": list(st.shape), "t_generate_s": t_gen}
+    probe = blas_probe()
     rows = []
     for name in args.variants.split(",") if args.variants else VARIANTS:
         load = os.getloadavg()[0]
@@ -260,7 +285,7 @@ def part_quarter(args: argparse.Namespace) -> dict[str, Any]:
         rows.append(row)
     budget = parse_size(args.memory)
     return {"shape": list(st.shape), "raw_bytes": st.nbytes, "t_generate_s": t_gen,
-            "max_rank": args.max_rank, "memory": args.memory, "rows": rows,
+            "max_rank": args.max_rank, "memory": args.memory, "blas_probe": probe, "rows": rows,
             **compare(rows, budget)}
 
 

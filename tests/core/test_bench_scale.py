@@ -104,3 +104,11 @@ def test_fit_own_cores_recovers_the_cpu_terms_and_states_the_slowdown() -> None:
     # one worker count only: the per-task term cannot be told from the value term
     assert not bench.fit_own_cores([p for p in points if p["workers"] == 1], values,
                                    cores)["local"]["fitted"]
+
+
+def test_blas_probe_times_one_and_two_threads_alternately() -> None:
+    out = bench.blas_probe(rows=500, repeat=1)
+    for n in (1, 2):
+        runs = out[f"threads_{n}"]
+        assert len(runs) == 2 and all(r["wall_s"] > 0 and r["cpu_s"] >= 0 for r in runs)
+    assert out["rows"] == 500
