@@ -98,3 +98,35 @@ def test_tt1_tightens_its_tt_svd_when_the_stored_dtype_takes_it_over(rng, spy):
     assert tt1.settings["tt_svd_runs"] >= 2
     assert spy[1] < spy[0]
     assert tt1.errors["relative_error"] <= target
+
+
+def biased_measure(a: np.ndarray, excess: float, calls: list[float]):
+    """The float16 train's measured error with ``excess`` added to its square (a cross term
+    or stored-dtype error the prediction does not know); records each measured error."""
+    honest = exact_measure(a)
+
+    def measure(tt) -> dict[str, float]:
+        err = float(np.sqrt(max(0.0, honest(tt)["relative_error"] ** 2 + excess)))
+        calls.append(err)
+        return {"relative_error": err}
+    return measure
+
+
+def test_tt1_measures_its_pick_and_corrects_the_prediction_by_the_excess(rng):
+    a = decaying(rng)
+    target = 0.2
+    e0 = float(tt_svd(a, 0.99 * target).error)
+    room = target ** 2 - e0 ** 2
+    picks = {}
+    for excess in (-4 * room, 0.0, 0.5 * room):   # the first: a next rounding step fits
+        calls: list[float] = []
+        ladder, eps1, _ = tt_match._tt1(a, tuple(range(a.ndim)), target, "float16",
+                                        biased_measure(a, excess, calls), None, 10)
+        # accurate by the measure it was given, found with few measurements
+        assert ladder.errors(eps1)["relative_error"] <= target
+        assert 1 <= len(calls) <= 3
+        picks[excess] = (ladder.nbytes(eps1), eps1)
+    (n_lo, e_lo), (n_0, e_0), (n_hi, e_hi) = (picks[x] for x in sorted(picks))
+    # a pessimistic prediction (measured below it) gives a smaller train, an optimistic one
+    # a larger train: the correction moved the search both ways
+    assert n_lo < n_0 < n_hi and e_lo > e_0 > e_hi

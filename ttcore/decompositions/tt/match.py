@@ -5,9 +5,11 @@ over the dense data except to measure errors, through the caller's ``measure``):
 
 - TT(1), the smallest TT at least as accurate as the reference: one TT-SVD just inside the
   reference's error (TT-SVD's error is exact, so this is the first feasible tolerance; a
-  second, tighter one only when the stored dtype's rounding pushed it over), then a
-  bisection on the rounding tolerance (on the error predicted from the train's bond spectra,
-  then confirmed by one real rounding and one measurement).
+  second, tighter one only when the stored dtype's rounding pushed it over), then regula
+  falsi on the rounding tolerance over real roundings, against the error predicted from
+  the TT-SVD's and the rounding's discarded singular values; the pick is measured (usually
+  the only error measured: a measurement costs a third of the TT-SVD at 64 texels) and the
+  measurement corrects the prediction for a second pick when it moves the allowance.
 - TT(2), the most accurate TT within the reference's size: when TT(1)'s train is already
   larger, a bisection on its roundings. Otherwise a model of size against error,
   ``nbytes ~ err^-p``, fitted on roundings of TT(1)'s train, gives the tolerance of a TT-SVD
@@ -16,9 +18,11 @@ over the dense data except to measure errors, through the caller's ``measure``):
   predicted from its bond spectra (a real rounding at the pick; real ones bisected only
   when that one is still too large).
 
-The bisections run on a model (:func:`~ttcore.decompositions.tt.rounding.predict_rounding`)
-because a real rounding of a 64-texel train costs about a tenth of a TT-SVD: ten of them per
-row were most of the 3-4x one TT-SVD that the rows took.
+TT(2)'s bisections run on a model (:func:`~ttcore.decompositions.tt.rounding.predict_rounding`)
+because a real rounding of its 64-texel train costs about a tenth of a TT-SVD: ten of them
+per row were most of the 3-4x one TT-SVD that the rows took. TT(1)'s roundings are of a
+smaller train (a fiftieth of its TT-SVD each); its cost was the measured errors (five, for
+a bisection on measured errors after 22bec50: 2.97x one TT-SVD in CPU time).
 
 A tighter first TT-SVD with both found by rounding - the earlier way - costs a TT-SVD near
 full rank at full size (corduroy 256: 1540-1790 s a row against 150-250 s for one TT-SVD).
@@ -43,8 +47,6 @@ __all__ = ["match_train"]
 
 #: TT(1)'s TT-SVD runs at this share of the reference's error (room for the stored dtype).
 _TT1_MARGIN = 0.99
-#: TT(1)'s pick measured below this share of the reference's error is searched upwards.
-_TT1_SLACK = 0.995
 #: TT(2)'s TT-SVD aims at this multiple of the reference's size (room for the size model:
 #: one too large is rounded down for little, one too small needs another TT-SVD). At 1.4
 #: the 32 corduroy's TT-SVD ran at eps 0.0096 for a TT(2) at 0.017 (3.8x one TT-SVD).
@@ -90,15 +92,18 @@ class _Roundings:
 
     Each rounding starts from the computed rounding with the next smaller eps (far cheaper
     than from ``tt0``), asking only for the remaining part of the tolerance; ``drift`` tracks
-    the estimated distance to ``tt0``. The searches bisect on :meth:`modelled` first - ranks
-    and drift predicted from ``tt0``'s bond spectra (one SVD sweep, then free) - and round
-    for real only at the picks.
+    the distance to ``tt0`` (each step's exactly, from its discarded singular values; the
+    steps added as orthogonal). TT(2)'s search bisects on :meth:`modelled` first - ranks and
+    drift predicted from ``tt0``'s bond spectra (one SVD sweep, then free) - and rounds for
+    real only at the picks; TT(1)'s runs on real roundings and :meth:`predicted`.
     """
 
     def __init__(self, tt0: TensorTrain, e0: float, storage: str, target_error: float,
                  measure: Callable[[Any], Mapping[str, float]],
                  progress: ProgressCallback | None) -> None:
         self.tt0, self.e0, self.storage, self.target = tt0, e0, storage, target_error
+        #: ``||tt0|| / ||A||``: the TT-SVD's train is a projection of the array
+        self.scale = math.sqrt(max(0.0, 1.0 - e0 * e0))
         self.rounded: dict[float, tuple[TensorTrain, float, float]] = {0.0: (tt0, 0.0, 0.0)}
         self.measured: dict[float, Mapping[str, float]] = {}
         self._measure, self._progress = measure, progress
@@ -127,8 +132,22 @@ class _Roundings:
     def nbytes(self, eps: float) -> int:
         return int(self.rounding(eps)[0].nbytes(self.storage))
 
+    def ranks(self, eps: float) -> tuple[int, ...]:
+        return tuple(int(k) for k in self.rounding(eps)[0].ranks)
+
+    def drift(self, eps: float) -> float:
+        """``||tt0 - r|| / ||tt0||`` of the rounding at ``eps`` (exact unless chained)."""
+        return self.rounding(eps)[2]
+
     def predicted(self, eps: float) -> float:
-        return math.hypot(self.e0, self.rounding(eps)[2])
+        """The rounding's error against the array, both parts added as orthogonal."""
+        return math.hypot(self.e0, self.scale * self.drift(eps))
+
+    def allowance(self, excess: float = 0.0) -> float:
+        """The largest drift whose predicted error, plus ``excess`` (squared), is within
+        the target."""
+        room2 = self.target ** 2 - self.e0 ** 2 - excess
+        return math.sqrt(room2) / self.scale if room2 > 0 and self.scale > 0 else 0.0
 
     def errors(self, eps: float) -> Mapping[str, float]:
         if eps not in self.measured:
@@ -152,10 +171,55 @@ def _svd(array: np.ndarray, order: tuple[int, ...], eps: float,
     return tt, float(tt.error) if tt.error is not None else eps, clock.lap()
 
 
+def _fit_drift(drift: Callable[[float], float], ranks: Callable[[float], tuple[int, ...]],
+               allowed: float, lo: float, hi: float | None, steps: int
+               ) -> tuple[float, float | None]:
+    """The bracket ``(lo, hi)`` of rounding tolerances with ``drift(lo) <= allowed <
+    drift(hi)`` (``hi`` None: none above ``lo`` found yet), narrowed until the two roundings'
+    ranks differ in one unit (no rounding lies between them) or ``steps`` roundings.
+
+    ``drift`` grows with ``eps`` and stays at most ``eps``, so ``allowed`` itself is feasible
+    and the steps above it follow the ratio ``allowed / drift`` seen there (its power
+    doubling while the ranks do not change, at most 4x a step); once bracketed, steps
+    interpolate in ``log drift`` against ``log eps`` (regula falsi), kept inside the
+    bracket's inner 80 %.
+    """
+    power = 1.0  # doubles while the steps up leave the ranks as they were
+    for _ in range(steps):
+        if hi is not None and (hi <= lo * 1.0005 or sum(
+                abs(a - b) for a, b in zip(ranks(lo), ranks(hi), strict=True)) <= 1):
+            break
+        d_lo = drift(lo)
+        if hi is None:
+            e = lo * min(4.0, max(1.02, allowed / d_lo if d_lo > 0 else 2.0) ** power)
+        else:
+            d_hi = drift(hi)
+            t = (math.log(allowed / d_lo) / math.log(d_hi / d_lo)
+                 if d_lo > 0 and d_hi > d_lo else 0.5)
+            e = lo * (hi / lo) ** min(0.9, max(0.1, t))
+        if drift(e) <= allowed:
+            power = 2 * power if ranks(e) == ranks(lo) else 1.0
+            lo = e
+        else:
+            hi = e
+    return lo, hi
+
+
 def _tt1(array: np.ndarray, order: tuple[int, ...], target_error: float, storage: str,
          measure: Callable[[Any], Mapping[str, float]], progress: ProgressCallback | None,
          steps: int) -> tuple[_Roundings, float, dict[str, Any]]:
-    """TT(1): ``(its ladder, its rounding eps, its record)``."""
+    """TT(1): ``(its ladder, its rounding eps, its record)``.
+
+    A rounding ``r`` of the TT-SVD train ``tt0`` is predicted to measure
+    ``||A - r||^2 = ||A - tt0||^2 + ||tt0 - r||^2`` (relative to ``||A||``): both terms are
+    exact (the TT-SVD's and the rounding's discarded singular values); the cross term
+    ``2 <A - tt0, tt0 - r>`` and the stored dtype's rounding are not, and are small (the
+    64 corduroy: ``1e-6`` of ``||A||^2`` against ``7.5e-3``). The search runs on real
+    roundings of ``tt0`` (a small fraction of a TT-SVD each) against that prediction, then
+    measures its pick; the measurement corrects the prediction (its excess, squared) and the
+    search goes on from the bracket it had when the correction moves the allowance - a new
+    pick is measured before it counts. Usually one error is measured.
+    """
     clock = _Clock()
     eps_svd, runs, t_svd, c_svd = target_error * _TT1_MARGIN, 0, 0.0, 0.0
     while True:
@@ -164,25 +228,33 @@ def _tt1(array: np.ndarray, order: tuple[int, ...], target_error: float, storage
         t_svd, c_svd, runs = t_svd + t, c_svd + c, runs + 1
         ladder = _Roundings(tt0, e0, storage, target_error, measure, progress)
         report(progress, 0.3, "searching TT(1): smallest TT at the reference's PSNR")
-        # bisect on the predicted error (no measurement), then measure the pick alone;
-        # the error a rounding at eps adds is at most eps (relative to the train) but often
-        # far less: the tolerance is shared by the d - 1 bonds and a bond's discarded tail
-        # seldom fills its share; beyond sqrt(d - 1) times the room left it cannot be accurate
-        room = (math.sqrt(max(0.0, target_error ** 2 - e0 ** 2))
-                * 1.5 * math.sqrt(max(1, len(tt0.cores) - 1)))
-        good = 0.0
-        if room > 0:
-            good, _ = _bisect_eps(0.0, room, lambda e: ladder.modelled(e)[1] <= target_error,
-                                  steps, room / 1000)
-            if good > 0 and ladder.predicted(good) > target_error:  # the model was optimistic
-                good, _ = _bisect_eps(0.0, good, lambda e: ladder.predicted(e) <= target_error,
-                                      4, room / 1000)
-        if good > 0 and not ladder.accurate(good):  # the prediction was optimistic
-            _bisect_eps(0.0, good, ladder.accurate, 3, room / 1000)
-        elif room > 0 and ladder.errors(good)["relative_error"] < _TT1_SLACK * target_error:
-            # pessimistic (the stored dtype and the bonds' shares are not in the model):
-            # bisect upwards on measured errors, so a smaller TT at the PSNR is not missed
-            _bisect_eps(good, room, ladder.accurate, 4, room / 1000)
+        lo: float | None = None  # the bracket: lo fits the allowance, hi does not
+        hi: float | None = None
+        excess = 0.0  # measured minus predicted squared error, from the last measurement
+        for _ in range(3):
+            allowed = ladder.allowance(excess)
+            pick = 0.0
+            if allowed > 0:
+                if lo is None or ladder.drift(lo) > allowed:
+                    lo = allowed  # a rounding at eps drifts at most eps
+                if hi is not None and ladder.drift(hi) <= allowed:
+                    lo, hi = hi, None
+                if hi is not None and hi <= lo:
+                    hi = None
+                lo, hi = _fit_drift(ladder.drift, ladder.ranks, allowed, lo, hi, steps)
+                pick = lo
+            if pick in ladder.measured:
+                break
+            err = float(ladder.errors(pick)["relative_error"])
+            excess = err * err - ladder.predicted(pick) ** 2
+            if err <= target_error:
+                # go on only when the correction lets the next larger rounding in
+                if hi is None or ladder.drift(hi) > ladder.allowance(excess):
+                    break
+            elif pick > 0:
+                lo, hi = None, pick
+            else:
+                break
         ok = [e for e in ladder.measured if ladder.accurate(e)]
         if ok or ladder.accurate(0.0) or runs == 3:
             break
