@@ -137,6 +137,27 @@ def test_a_rank_near_half_the_gram_goes_to_the_full_eigh_after_one_subspace(monk
     np.testing.assert_allclose(got, lam, rtol=1e-3, atol=1e-5)
 
 
+def test_a_subspace_too_small_is_followed_by_one_sized_to_the_rank_not_doubled(monkeypatch):
+    from ttcore.linalg import truncation as trunc
+
+    s = 1200
+    rng = np.random.default_rng(1)
+    q, _ = np.linalg.qr(rng.standard_normal((s, s)))
+    lam = np.arange(1, s + 1, dtype=np.float64) ** -2.0  # power-law decay
+    gram = ((q * lam) @ q.T).astype(np.float32)
+    norm2 = float(lam.sum())
+    rank = 170  # above 0.8 of the first subspace (150), well below twice it
+    allowance = float(lam[rank:].sum()) * 1.001
+    calls = []
+    real = trunc._subspace_eigh
+    monkeypatch.setattr(trunc, "_subspace_eigh",
+                        lambda g, k, iters=2: calls.append(k) or real(g, k, iters))
+    got, vec, partial = trunc._eigh_desc(gram.copy(), norm2, allowance, None)
+    assert partial and calls[0] == s // 8 and len(calls) == 2
+    assert rank / 0.8 <= calls[1] < 2 * calls[0]
+    assert trunc._select_rank(got, norm2, allowance, None)[0] == rank
+
+
 def test_subspace_eigh_returns_float64_ritz_pairs_of_the_gram():
     from ttcore.linalg import truncation as trunc
 

@@ -277,6 +277,11 @@ def compact_columns(c: np.ndarray, r: int) -> np.ndarray:
     return flat[:m * r].reshape(m, r)
 
 
+#: Float32 Grams at least this wide are summed with GEMM (1024-row blocks of a 3078-wide
+#: Gram, one thread: sgemm 67 GFLOP/s of syrk's flop count, ssyrk 60).
+_GEMM_GRAM_MIN = 1024
+
+
 def syrk_add(g: np.ndarray, m: np.ndarray) -> None:
     """``g += m @ m.T`` (upper triangle only) with BLAS syrk, without copying ``m``.
 
@@ -285,6 +290,9 @@ def syrk_add(g: np.ndarray, m: np.ndarray) -> None:
     tall, narrow float32 blocks. Complete the lower triangle with
     :func:`symmetrize_upper` once the sum is done.
     """
+    if m.dtype == np.float32 and m.shape[0] >= _GEMM_GRAM_MIN:
+        g += m @ m.T  # wide: OpenBLAS's sgemm beats its ssyrk though it does twice the flops
+        return
     f = blas.dsyrk if m.dtype == np.float64 else blas.ssyrk
     if m.flags.c_contiguous:
         g += f(1.0, m.T, trans=1)

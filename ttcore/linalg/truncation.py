@@ -190,6 +190,36 @@ def _subspace_eigh(gram: np.ndarray, k: int, iters: int = 2) -> tuple[np.ndarray
     return lam[::-1], q @ w[:, ::-1]
 
 
+def _next_subspace(lam: np.ndarray, norm2: float, allowance: float, s: int) -> int:
+    """The next subspace size after ``k = lam.size`` Ritz values could not hold the rank.
+
+    The energy left beyond the subspace (``norm2`` minus the Ritz values, minus the
+    allowance) must be covered by the eigenvalues after ``k``. Each is at most the last Ritz
+    value (a lower bound on how many are needed); a power law fitted to the Ritz values
+    ``k/2 .. 3k/4`` (the converged ones) and extrapolated gives an estimate, taken with 10 %
+    to spare (with fewer than 4 of them to fit: ``2 k``). Doubling instead (the earlier rule) overshot: the 64 x 64 corduroy's second
+    right-to-left step (a 3078-wide Gram at rank 448) ran at ``k = 768`` after 384, 2.1 s
+    against 1.4 s at 576, and its third (1344 wide) ran two subspaces before the full
+    ``eigh`` it needed. At least ``1.25 k``.
+    """
+    k = lam.size
+    lam = np.clip(lam.astype(np.float64), 0.0, None)
+    need = norm2 - float(np.sum(lam)) - allowance
+    floor = 1e-300 * max(norm2, 1.0)
+    more = need / max(float(lam[-1]), floor)  # at least this many more
+    lo, hi = k // 2, (3 * k) // 4
+    least = max(int(math.ceil(1.25 * k)), int(math.ceil((k + max(0.0, more)) / 0.8)))
+    if hi - lo < 4 or lam[hi - 1] <= floor:  # too few Ritz values to fit: double
+        return max(2 * k, least)
+    i = np.arange(lo, hi) + 1.0
+    p = -np.polyfit(np.log(i), np.log(np.maximum(lam[lo:hi], floor)), 1)[0]
+    j = np.arange(k + 1, s + 1, dtype=np.float64)
+    cum = np.cumsum(lam[hi - 1] * (j / hi) ** -max(p, 0.0))
+    fits = np.flatnonzero(cum >= need)
+    est = k + 1 + int(fits[0]) if fits.size else s
+    return max(least, int(math.ceil(1.1 * est / 0.8)))
+
+
 def _eigh_desc(gram: np.ndarray, norm2: float, allowance: float, max_rank: int | None,
                full: bool = False) -> tuple[np.ndarray, np.ndarray, bool]:
     """Eigenpairs of the Gram matrix in descending order, possibly only the leading ones.
@@ -197,12 +227,12 @@ def _eigh_desc(gram: np.ndarray, norm2: float, allowance: float, max_rank: int |
     For large matrices whose needed rank is a small part of the size, a
     randomized subspace iteration (a few GEMMs) replaces the full ``eigh``
     (whose tridiagonalisation is slow, memory-bound BLAS-2). The subspace is
-    ``s / 8``, then ``s / 4``, and must hold the predicted rank with 20% to
-    spare; beyond that a subspace iteration costs about as much as the full
+    first ``s / 8`` and must hold the predicted rank with 20% to
+    spare (at most s / 4); beyond that a subspace iteration costs about as much as the full
     ``eigh`` (measured at ``s = 2349``: 16 s for ``k = s / 2`` and for the full
     ``eigh``, 4-6 s for ``s / 8`` and ``s / 4``). After a subspace too small, the next one
-    is sized from the energy it left out (each missing eigenvalue is at most the last
-    Ritz value, roughly), so a rank near ``s / 2`` goes to the full ``eigh`` at once
+    is sized from the energy it left out and the decay of its Ritz values
+    (:func:`_next_subspace`), so a rank near ``s / 2`` goes to the full ``eigh`` at once
     instead of through two subspace iterations first. Returns ``(lam, vec, partial)``.
     """
     s = gram.shape[0]
@@ -213,12 +243,7 @@ def _eigh_desc(gram: np.ndarray, norm2: float, allowance: float, max_rank: int |
             r, capped = _select_rank(lam, norm2, allowance, max_rank)
             if r <= 0.8 * k:
                 return lam, vec, True
-            # the energy left beyond the subspace, at most the last Ritz value per
-            # eigenvector, says how many more are needed at least: skip the doubling
-            # steps that cannot hold them (straight to the full eigh when none can)
-            rest = norm2 - float(np.sum(np.clip(lam, 0.0, None))) - allowance
-            more = rest / max(float(lam[-1]), 1e-300 * max(norm2, 1.0))
-            k = max(2 * k, int(math.ceil((k + max(0.0, more)) / 0.8)))
+            k = _next_subspace(lam, norm2, allowance, s)
     lam, vec = scipy.linalg.eigh(gram, overwrite_a=not full, check_finite=False, driver="evd")
     return lam[::-1], vec[:, ::-1], False
 
