@@ -14,6 +14,7 @@ from typing import Any, Literal
 
 import numpy as np
 from matplotlib.colors import to_rgba
+from matplotlib.textpath import TextPath
 from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
 
 __all__ = ["RESULT_COLOURS", "SPEED_AXES", "method_style", "psnr_label", "rank_profile",
@@ -59,22 +60,25 @@ def _finite(v: Any) -> bool:
         return False
 
 
-def psnr_label(results: Sequence[Record]) -> str:
+def psnr_label(results: Sequence[Record], lines: int = 1) -> str:
     """The PSNR axis label, stating the peak the records' PSNRs use (``peak_kind``: 255 for
-    8-bit data, the data maximum for HDR data), or that they differ."""
+    8-bit data, the data maximum for HDR data), or that they differ; ``lines=2`` puts the
+    peak on a line of its own (``"PSNR (dB)\npeak: 8-bit (255)"``), for a short axis."""
     kinds = {str(r["peak_kind"]) for r in results if r.get("peak_kind")}
     if not kinds:
         return "PSNR (dB)"
-    if len(kinds) > 1:
-        return "PSNR (dB; peaks differ: " + ", ".join(sorted(kinds)) + ")"
-    return f"PSNR (dB; peak: {kinds.pop()})"
+    peak = ("peaks differ: " + ", ".join(sorted(kinds)) if len(kinds) > 1
+            else f"peak: {kinds.pop()}")
+    return f"PSNR (dB)\n{peak}" if lines == 2 else f"PSNR (dB; {peak})"
 
 
 #: Colours of individual results (no method's own colour among them), in arrival order.
 RESULT_COLOURS = ("#1b9e77", "#d95f02", "#7570b3", "#e7298a", "#66a61e", "#e6ab02",
                   "#a6761d", "#666666", "#17becf", "#bcbd22")
-#: Room a tick label of a log axis needs, in inches (about seven characters at 8 pt).
-TICK_INCHES = 0.62
+#: Points between two tick labels of a log axis.
+TICK_GAP_PT = 6.0
+#: Font sizes (points) of the charts' texts: titles and axis labels, tick labels, legends.
+TITLE_PT, LABEL_PT, TICK_PT, LEGEND_PT = 9, 8.5, 8, 7
 
 
 def result_colour(index: int) -> str:
@@ -118,7 +122,7 @@ def _plottable(records: Sequence[Record], x: str) -> list[Record]:
 def speed_accuracy(ax: Any, results: Sequence[Record],
                    x: Literal["nbytes", "t_random_ms", "t_decompose_s"] = "nbytes",
                    highlight: Sequence[int] = (), marks: Sequence[Record] = (),
-                   per_result: bool = False) -> None:
+                   per_result: bool = False, label_lines: int = 1) -> None:
     """PSNR against size, T_R or T_D, one series per method (joined in order of size).
 
     Parameters
@@ -137,6 +141,8 @@ def speed_accuracy(ax: Any, results: Sequence[Record],
     per_result
         Colour each point as its result (``record["colour"]``) and name every result in
         the legend (the app); otherwise the legend names the methods (sweeps).
+    label_lines
+        The PSNR label on one line, or two (see :func:`psnr_label`: a short chart).
     """
     if x not in SPEED_AXES:
         raise ValueError(f"x must be one of {', '.join(SPEED_AXES)}, got {x!r}")
@@ -183,17 +189,52 @@ def speed_accuracy(ax: Any, results: Sequence[Record],
         ax.set_xscale("log")
         xs_all = [float(r[x]) for r in _plottable([*results, *marks], x)]
         _log_ticks(ax, xs_all, _bytes_label if x == "nbytes" else lambda v, _pos: f"{v:.3g}")
-    ax.set_xlabel(label)
-    ax.set_ylabel(psnr_label([*results, *marks]))
-    ax.set_title(f"PSNR against {label.split(':')[0].split(' (')[0]}", fontsize=9)
+    ax.set_xlabel(label, fontsize=LABEL_PT)
+    ax.set_ylabel(psnr_label([*results, *marks], lines=label_lines), fontsize=LABEL_PT)
+    ax.set_title(f"PSNR against {label.split(':')[0].split(' (')[0]}", fontsize=TITLE_PT)
+    ax.tick_params(labelsize=TICK_PT)
     ax.grid(True, which="both", alpha=0.3)
     ax.margins(y=0.2)
     _legend_or_empty(ax, drawn)
 
 
+class _RoomyLogLocator(LogLocator):
+    """Major ticks of a log x axis that leave each label room: 1-2-5 per decade where
+    they fit, else 1-3, else every decade, else every other decade. It measures the axes
+    and the labels (the axis's formatter at :data:`TICK_PT`, the charts' tick size, plus a gap of
+    :data:`TICK_GAP_PT`) when the ticks are asked for - at draw time, after the figure's
+    layout has sized the axes - so a chart drawn small, or resized, never crowds them."""
+
+    CHOICES = ((10.0, (1.0, 2.0, 5.0)), (10.0, (1.0, 3.0)), (10.0, (1.0,)), (100.0, (1.0,)))
+
+    def __init__(self) -> None:
+        super().__init__(base=10, subs=(1.0, 2.0, 5.0))
+
+    def tick_values(self, vmin: float, vmax: float) -> Any:
+        axis: Any = self.axis  # an Axis once set_major_locator has run
+        ax = getattr(axis, "axes", None)
+        if ax is None or vmin <= 0 or vmax <= 0:
+            return super().tick_values(vmin, vmax)
+        lo, hi = sorted((vmin, vmax))
+        width = ax.get_window_extent().width * 72.0 / ax.figure.dpi  # points, as laid out
+        fmt = axis.get_major_formatter()
+        ticks: Any = None
+        span = np.log10(hi / lo) if hi > lo else 1.0
+        for base, subs in self.CHOICES:
+            self.set_params(base=base, subs=subs)
+            ticks = super().tick_values(vmin, vmax)
+            shown = [t for t in ticks if lo <= t <= hi]
+            at = [width * np.log10(t / lo) / span for t in shown]  # points from the left
+            half = [TextPath((0, 0), str(fmt(t, 0)), size=TICK_PT).get_extents().width / 2
+                    for t in shown]
+            if all(at[k + 1] - at[k] >= half[k] + half[k + 1] + TICK_GAP_PT
+                   for k in range(len(shown) - 1)):
+                break
+        return ticks
+
+
 def _log_ticks(ax: Any, values: Sequence[float], label: Any) -> None:
-    """Major ticks of a log x axis that leave each label room (:data:`TICK_INCHES`):
-    1-2-5 per decade where they fit, else every decade, else every other decade."""
+    """Limits (at least a decade) and :class:`_RoomyLogLocator` ticks of a log x axis."""
     if not values:
         return
     lo, hi = min(values), max(values)
@@ -204,17 +245,7 @@ def _log_ticks(ax: Any, values: Sequence[float], label: Any) -> None:
     else:
         lo, hi = lo / 1.3, hi * 1.3
         ax.set_xlim(lo, hi)
-    fig_w = ax.figure.get_size_inches()[0]
-    width = fig_w * ax.get_position().width
-    room = max(1, int(width / TICK_INCHES))
-    decades = max(np.log10(hi / lo), 1e-9)
-    if 3 * decades <= room:
-        locator = LogLocator(base=10, subs=(1.0, 2.0, 5.0))
-    elif decades <= room:
-        locator = LogLocator(base=10, subs=(1.0,))
-    else:
-        locator = LogLocator(base=100, subs=(1.0,))
-    ax.xaxis.set_major_locator(locator)
+    ax.xaxis.set_major_locator(_RoomyLogLocator())
     ax.xaxis.set_major_formatter(FuncFormatter(label))
     ax.xaxis.set_minor_formatter(NullFormatter())
 
@@ -267,21 +298,23 @@ def rank_profile(ax: Any, results: Sequence[Record], axis_names: Sequence[str] =
                    label=f"{names[id(r)]} (rank {max(r['ranks'])})")
     bond_labels = ["\n".join(f"{o[k]}\u2013{o[k + 1]}" for o in orders) for k in range(n - 1)]
     if per_mode or not bonds:  # the modes on the axis, the bonds (if any) on a row below
-        ax.set_xticks(np.arange(n, dtype=float), list(axis_names), fontsize=8)
+        ax.set_xticks(np.arange(n, dtype=float), list(axis_names), fontsize=TICK_PT)
         if bonds:
-            ax.set_xticks(np.arange(n - 1) + 0.5, bond_labels, minor=True, fontsize=8)
-            ax.tick_params(axis="x", which="minor", pad=4 + 1.6 * 8, length=0)
+            ax.set_xticks(np.arange(n - 1) + 0.5, bond_labels, minor=True, fontsize=TICK_PT)
+            ax.tick_params(axis="x", which="minor", pad=4 + 1.6 * TICK_PT, length=0)
     else:
-        ax.set_xticks(np.arange(n - 1) + 0.5, bond_labels, fontsize=8)
+        ax.set_xticks(np.arange(n - 1) + 0.5, bond_labels, fontsize=TICK_PT)
     ax.set_xlim(-0.6, n - 0.4)
-    ax.set_xlabel("mode (bars); below it the bonds (lines)"
-                  if per_mode and bonds else "bond between modes" if bonds else "mode")
-    ax.set_ylabel("rank")
+    ax.set_xlabel("modes (bars), bonds (lines)"
+                  if per_mode and bonds else "bond between modes" if bonds else "mode",
+                  fontsize=LABEL_PT)
+    ax.set_ylabel("rank", fontsize=LABEL_PT)
     ax.set_yscale("log")
+    ax.tick_params(axis="y", labelsize=TICK_PT)
     top = max([int(v) for r in ranked for v in r["ranks"]] or [1])
     ax.set_ylim(0.5, top * 2)  # rank-1 bars stay visible
     ax.set_title("Rank profile" + (f" (bond orders, top to bottom: {', '.join(orders)})"
-                                   if len(orders) > 1 else ""), fontsize=9)
+                                   if len(orders) > 1 else ""), fontsize=TITLE_PT)
     ax.grid(True, axis="y", alpha=0.3)
     _legend_or_empty(ax, bool(ranked))
 
@@ -337,8 +370,8 @@ def write_sweep_charts(stem: str | Path, sweep: Sequence[Record],
 def _legend_or_empty(ax: Any, drawn: bool) -> None:
     """The legend beside the axes (outside the data), or a note that there is nothing."""
     if drawn and ax.get_legend_handles_labels()[1]:
-        ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0,
-                  frameon=False)
+        ax.legend(fontsize=LEGEND_PT, loc="upper left", bbox_to_anchor=(1.01, 1.0),
+                  borderaxespad=0.0, frameon=False)
     elif not drawn:
         ax.text(0.5, 0.5, "no results yet", ha="center", va="center", transform=ax.transAxes,
                 color="gray")

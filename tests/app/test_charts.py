@@ -169,6 +169,8 @@ def test_the_psnr_axis_states_its_peak():
     fig, ax = plt.subplots()
     charts.speed_accuracy(ax, hdr)
     assert ax.get_ylabel() == "PSNR (dB; peak: data maximum)"
+    charts.speed_accuracy(ax, hdr, label_lines=2)  # a short axis: the peak below
+    assert ax.get_ylabel() == "PSNR (dB)\npeak: data maximum"
     plt.close(fig)
 
 
@@ -225,6 +227,26 @@ def test_log_tick_labels_never_overlap(width):
     assert len(boxes) >= 2
     for left, right in zip(boxes, boxes[1:], strict=False):
         assert left.x1 < right.x0, [t.get_text() for t in ax.get_xticklabels()]
+    plt.close(fig)
+
+
+def test_log_ticks_are_chosen_for_the_axes_as_laid_out():
+    """A small figure whose layout narrows the axes (the legend beside them, as in the
+    app's Charts tab): the ticks are picked for the drawn width, at least two, apart."""
+    recs = [dict(RECORDS[0], id=k, nbytes=n, label=f"TT result number {k}")
+            for k, n in enumerate((3.4e4, 8.1e4, 1.32e5))]
+    fig, (_left, ax) = plt.subplots(1, 2, figsize=(5.3, 1.9), dpi=100, layout="constrained")
+    charts.speed_accuracy(ax, recs, x="nbytes", per_result=True, label_lines=2)
+    fig.canvas.draw()
+    renderer = fig.canvas.get_renderer()
+    lo, hi = ax.get_xlim()
+    shown = sorted((_bbox(t, renderer) for v, t in zip(ax.get_xticks(), ax.get_xticklabels(),
+                                                       strict=True)
+                    if lo <= v <= hi and t.get_text()), key=lambda b: b.x0)
+    assert len(shown) >= 2
+    for left, right in zip(shown, shown[1:], strict=False):
+        assert left.x1 < right.x0
+    assert ax.get_ylabel() == "PSNR (dB)"  # these records name no peak: one line
     plt.close(fig)
 
 

@@ -15,6 +15,7 @@ from qtpy.QtGui import QDropEvent
 from ttbtf_app.frames import error_slot
 from ttbtf_app.gui import dialogs
 from ttbtf_app.gui.jobs import CANCELLED, DONE
+from ttbtf_app.gui.scene import INFO
 
 
 def run_and_wait(qtbot, w, method: str, rows: int) -> None:
@@ -493,7 +494,10 @@ def test_scene_mode_renders_per_texel_in_a_worker_and_follows_light_and_camera(
     assert tex.shape[:2] == frame.atlas  # the atlas, not a slice
     st = frame.stats["original"]
     assert 0 < st["decodes"] < 2 * frame.atlas[0] * frame.atlas[1]  # the visible part, twice
-    assert "texel decodes" in w.viewports.scene.caption("original")
+    # each viewport its decoding time, the info cell the count they share
+    assert "decoded in" in w.viewports.scene.caption("original")
+    assert f"{st['decodes']:,} texel decodes in every viewport" in w.viewports.scene.caption(
+        INFO)
     assert w.viewports.scene.slot_image("original").std() > 2
     # the light moves: Alt+Right turns it 15 degrees and a new frame shows
     az = w.viewports.light()[0]

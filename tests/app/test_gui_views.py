@@ -330,6 +330,21 @@ def test_every_control_keeps_its_size_at_the_minimum_window_size(qtbot, loaded):
     assert w.viewports.plotter.width() >= 300 and w.viewports.plotter.height() >= 200
     for canvas in (w.charts.canvas, w.error_maps.canvas):
         assert canvas.minimumHeight() >= 150
+    # the charts of these results fit their tab whole: no scrolling either way
+    w.tabs.setCurrentWidget(w.charts)
+    area = w.charts.area
+    qtbot.waitUntil(lambda: w.charts.canvas.size() == area.viewport().size(), timeout=TIMEOUT)
+    assert not area.verticalScrollBar().isVisible()
+    assert not area.horizontalScrollBar().isVisible()
+    # every caption above its picture, none over it
+    scene = w.viewports.scene
+    scene.render()
+    for slot in scene.shown:
+        k = scene.slots.index(slot)
+        if slot != INFO:
+            ren = scene.renderer.plotter.renderers[k]
+            top = ren.GetOrigin()[1] + ren.GetSize()[1]
+            assert scene.renderer.text_box(k)[2] >= top - 1, slot
     # the results table fits its width: no sideways scrolling
     assert not w.results.table.horizontalScrollBar().isVisible()
 

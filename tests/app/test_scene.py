@@ -237,3 +237,48 @@ def test_captions_are_broken_between_words_to_stay_inside_narrow_viewports():
         assert s.renderer.text(k).count("\n") == s.caption("tt").count("\n")
     finally:
         s.close()
+
+
+def test_captions_sit_in_a_band_above_the_pictures_never_over_them():
+    """A narrow window with long captions and a sphere (which fills its cell's height): every
+    caption lies above its picture, the pictures are alike (one band height) and the
+    mesh is drawn below the band, fitted into what is left."""
+    cells = len(default_slots())
+    p = pv.Plotter(off_screen=True, shape=(1, cells), border=False, window_size=(560, 320))
+    s = Scene(PyVistaRenderer(p), font_size=13)
+    try:
+        s.set_mesh("sphere")
+        s.set_scene_mode(True)  # unlit: the texture's own colour
+        red = np.zeros((8, 8, 3), np.uint8)
+        red[..., 0] = 255
+        for slot in s.shown:
+            if slot != INFO:
+                s.set_texture(slot, red, "eps 0.05, order xycvl\n34 KB, 33.5 dB (newest)\n"
+                                         "decoded in 23 ms")
+        s.render()
+        band = s.renderer.caption_band()
+        assert band >= 4 * 13  # the captions' lines, broken to the cells' width
+        pictures = set()
+        for slot in s.shown:
+            k = s.slots.index(slot)
+            ren = p.renderers[k]
+            (ox, oy), (w, h) = ren.GetOrigin(), ren.GetSize()
+            _x0, _x1, y0, y1 = s.renderer.text_box(k)
+            if slot == INFO:  # no mesh: its caption in the cell itself
+                assert oy <= y0 and y1 <= oy + h
+                continue
+            pictures.add((w, h))
+            assert y0 >= oy + h - 1, slot  # the caption's bottom above the picture's top
+            assert y1 <= oy + h + band + 1
+        assert len(pictures) == 1  # the linked camera sees the same picture in each
+        shot = s.image()
+        height = shot.shape[0]
+        k = s.slots.index("tt")
+        (ox, oy), (w, h) = p.renderers[k].GetOrigin(), p.renderers[k].GetSize()
+        cell = shot[height - (oy + h + band):height - oy, ox:ox + w]
+        reddish = (cell[..., 0] > 200) & (cell[..., 1] < 80) & (cell[..., 2] < 80)
+        rows = np.flatnonzero(reddish.any(axis=1))
+        assert rows.size and rows.min() >= band  # the sphere starts below the band
+        assert rows.max() - rows.min() > 0.6 * min(w, h)  # and is fitted, not shrunk away
+    finally:
+        s.close()

@@ -377,25 +377,44 @@ def test_error_map_rows_keep_their_height_and_nothing_in_them_overlaps(qtbot, rn
     assert all("\n" not in ax.get_title() for ax in w.figure.axes[::2])
 
 
-def test_the_charts_keep_a_readable_size_in_a_small_window(qtbot, tmp_path):
+def _chart_records(n):
+    kinds = (("tt", "xycvl", (1, 8, 12, 9, 5, 1)), ("tucker", "any", (8, 8, 3, 10, 10)),
+             ("pca", "xyc|vl", (7,)))
+    return [{"id": k, "method": m, "label": m.upper(), "eps": 0.01 * (k + 1), "order": "xycvl",
+             "layout": lay, "psnr": 30.0 + k, "nbytes": 4000 * (k + 1), "ranks": ranks,
+             "t_random_ms": 0.01, "t_decompose_s": 1.0, "peak_kind": "8-bit (255)"}
+            for k, (m, lay, ranks) in ((k, kinds[k % 3]) for k in range(n))]
+
+
+def test_the_charts_fit_a_small_tab_and_scroll_only_for_a_long_legend(qtbot, tmp_path):
+    """The Charts tab at the window's minimum size (about 550 x 230) shows both charts and
+    the legend whole - no scrolling, no text over another or cut at the edge; only a
+    legend too long for the height makes the tab scroll (down, never sideways)."""
     from ttbtf_app.gui.chartsview import MIN_CANVAS, ChartsWidget
 
     w = ChartsWidget()
     qtbot.addWidget(w)
-    w.resize(560, 240)  # the Charts tab at the window's minimum size
+    w.resize(550, 230)
     w.show()
     qtbot.waitExposed(w)
-    recs = [{"id": k, "method": m, "label": m.upper(), "eps": 0.05, "order": "xycvl",
-             "layout": lay, "psnr": 30.0 + k, "nbytes": 4000 * (k + 1), "ranks": ranks,
-             "t_random_ms": 0.01, "t_decompose_s": 1.0}
-            for k, (m, lay, ranks) in enumerate((("tt", "xycvl", (1, 8, 12, 9, 5, 1)),
-                                                 ("tucker", "any", (8, 8, 3, 10, 10)),
-                                                 ("pca", "xyc|vl", (7,))))]
-    w.set_records(recs)
-    qtbot.waitUntil(lambda: w.canvas.width() >= MIN_CANVAS[0])
-    assert w.canvas.height() >= MIN_CANVAS[1]
+    w.set_records(_chart_records(3))
+    view = w.area.viewport()
+    qtbot.waitUntil(lambda: w.canvas.size() == view.size())
+    assert w.canvas.width() >= MIN_CANVAS[0] and w.canvas.height() >= MIN_CANVAS[1]
+    assert not w.area.verticalScrollBar().isVisible()
+    assert not w.area.horizontalScrollBar().isVisible()
     w.canvas.draw()
     w.grab().save(str(tmp_path / "charts.png"))
+    assert _overlaps(w.figure) == []
+    ylabel = w.ax_speed.yaxis.label
+    # the PSNR label (two lines: it names the peak) no longer than its axis is tall
+    renderer = w.figure.canvas.get_renderer()
+    assert ylabel.get_window_extent(renderer).height <= w.ax_speed.get_window_extent(
+        renderer).height
+    w.set_records(_chart_records(14))  # a long session: the legend sets the height
+    qtbot.waitUntil(lambda: w.area.verticalScrollBar().isVisible())
+    assert not w.area.horizontalScrollBar().isVisible()
+    w.canvas.draw()
     assert _overlaps(w.figure) == []
 
 

@@ -106,8 +106,18 @@ class _ScreenshotRun:
         self.window.frame_shown.disconnect(self._grab)
         QTimer.singleShot(300, self._save)  # let the charts and the table settle
 
+    def _settled(self) -> bool:
+        """No newer frame is wanted or on its way (a caption that grew refits the camera,
+        and in scene mode a moved camera asks for a frame)."""
+        w = self.window
+        return not (w.display.frame_task.busy or w.display.scene.stale
+                    or w.viewports.frame_pending())
+
     def _save(self) -> None:
         self.app.processEvents()
+        if not self._settled():
+            self.window.frame_shown.connect(self._grab)  # grab the newer frame instead
+            return
         self.window.viewports.scene.render()
         ok = self.window.grab().save(self.out)
         self.code = 0 if ok else 1

@@ -27,8 +27,13 @@ from .. import charts
 __all__ = ["ChartsWidget"]
 
 CM = 1 / 2.54
-#: The charts' smallest size in pixels (width, height).
-MIN_CANVAS = (640, 240)
+#: The charts' smallest size in pixels (width, height): both charts and the legend of a
+#: few results fit (the Charts tab at the window's minimum size is a little larger).
+MIN_CANVAS = (480, 165)
+#: A legend line's height in ems of :data:`ttbtf_app.charts.LEGEND_PT` (the text, and
+#: matplotlib's ``labelspacing`` of 0.5 em), and the canvas's height beside the legend
+#: (the title above it, padding) in pixels.
+LEGEND_LINE_EM, LEGEND_REST_PX = 1.75, 48
 
 
 class ChartsWidget(QWidget):
@@ -37,6 +42,8 @@ class ChartsWidget(QWidget):
     def __init__(self, parent: QWidget | None = None) -> None:
         super().__init__(parent)
         lay = QVBoxLayout(self)
+        lay.setContentsMargins(4, 4, 4, 4)
+        lay.setSpacing(2)
         top = QHBoxLayout()
         self.x_axis = QComboBox()
         for key, (label, _) in charts.SPEED_AXES.items():
@@ -62,7 +69,7 @@ class ChartsWidget(QWidget):
         lay.addLayout(top)
         self.figure = Figure(figsize=(9, 3), layout="constrained")
         self.canvas = FigureCanvasQTAgg(self.figure)
-        # below this the two charts and their legends do not fit: the tab scrolls instead
+        # below this the two charts and their legend do not fit: the tab scrolls instead
         self.canvas.setMinimumSize(*MIN_CANVAS)
         self.canvas.setToolTip("Charts of every result in the session (File > Export chart)")
         self.area = QScrollArea()
@@ -89,7 +96,12 @@ class ChartsWidget(QWidget):
     def redraw(self) -> None:
         charts.rank_profile(self.ax_ranks, self._records)
         charts.speed_accuracy(self.ax_speed, self._records, x=self.x_axis.currentData(),
-                              highlight=self._highlight, per_result=True)
+                              highlight=self._highlight, per_result=True, label_lines=2)
+        # the legend's lines set how tall the charts must be; beyond that the tab scrolls
+        entries = len(self.ax_speed.get_legend_handles_labels()[1])
+        line = LEGEND_LINE_EM * charts.LEGEND_PT * self.figure.dpi / 72.0
+        self.canvas.setMinimumHeight(max(MIN_CANVAS[1],
+                                         int(LEGEND_REST_PX + line * entries + 0.5)))
         # one legend names each result once (the speed chart's): a result has one colour in
         # both charts, and the rank chart's own legend took the width its data needs
         legend = self.ax_ranks.get_legend()

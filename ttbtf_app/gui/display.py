@@ -266,8 +266,12 @@ class Display(QObject):
     def _caption(self, slot: str, frame: Frame) -> str:
         """What a viewport shows below its title: which result, made how, how good."""
         stats = frame.stats.get(slot)
-        cost = "" if stats is None else f"\n{stats['decodes']:,} texel decodes, " \
-                                        f"{stats['ms']:.0f} ms"
+        if stats is None:
+            cost = ""
+        elif self._decodes(frame) is not None:  # the info cell states the count once
+            cost = f"\ndecoded in {stats['ms']:.0f} ms"
+        else:
+            cost = f"\n{stats['decodes']:,} texel decodes, {stats['ms']:.0f} ms"
         if slot == ORIGINAL:
             if self.dataset is not None and self.dataset.btf is None:
                 return "(compressed file: no original)"
@@ -287,6 +291,13 @@ class Display(QObject):
         why = self.state.why.get(slot, ses.NEWEST)
         return f"{name}{r.settings_text()}\n{r.summary_text()} ({why}){cost}"
 
+    @staticmethod
+    def _decodes(frame: Frame) -> int | None:
+        """The texel decodes of every viewport of a scene frame, when they are the same
+        (they decode one plan: the texels the camera sees), else None."""
+        counts = {int(s["decodes"]) for k, s in frame.stats.items() if k != "plan"}
+        return counts.pop() if len(counts) == 1 else None
+
     def _info(self, frame: Frame) -> str:
         ds = self.dataset
         if ds is None:
@@ -294,9 +305,11 @@ class Display(QObject):
         if self.scene.scene_mode:
             az, el = self.viewports.light()
             opts = self.viewports.scene_options()
+            n = self._decodes(frame)
+            each = "" if n is None else f"\n{n:,} texel decodes in every viewport"
             what = (f"Scene: light az {az:.0f}\u00b0, el {el:.0f}\u00b0, fill "
-                    f"{100 * opts.fill:.0f}%\n{opts.mode} directions; the whole frame "
-                    f"(plan, every viewport, errors) {frame.ms:.0f} ms")
+                    f"{100 * opts.fill:.0f}%\n{opts.mode} directions{each}\nthe whole "
+                    f"frame (plan, every viewport, errors) {frame.ms:.0f} ms")
         else:
             what = (f"Slice at view {_direction(ds.views, int(frame.v or 0))}\n"
                     f"light {_direction(ds.lights, int(frame.l or 0))}")

@@ -30,8 +30,12 @@ log = logging.getLogger(__name__)
 LOADED_REPEAT = (2.0, 2.0)
 
 Rect = tuple[float, float, float, float]
-#: A caption's distance from its cell's edges, as a fraction of the cell.
+#: A caption's distance from its cell's left and right edges, as a fraction of the cell.
 _TEXT_MARGIN = 0.015
+#: Pixels between a caption and the top and bottom of its band.
+_BAND_PAD = 3
+#: The caption band's largest share of a cell's height (a taller caption is cut).
+_BAND_MAX = 0.5
 
 
 class Renderer(abc.ABC):
@@ -56,8 +60,9 @@ class Renderer(abc.ABC):
 
     @abc.abstractmethod
     def set_text(self, cell: int, text: str, size: int, colour: str = "#000000") -> None:
-        """The caption in ``cell``'s upper left corner (``size`` in pixels); a line wider
-        than the cell is broken between words, again whenever the cell's width changes."""
+        """The caption at the top left of ``cell`` (``size`` in pixels); a line wider than
+        the cell is broken between words, again whenever the cell's width changes. A cell
+        showing the mesh keeps its caption in a band above the picture, never over it."""
 
     @abc.abstractmethod
     def set_overlay(self, cell: int, text: str | None, size: int) -> None:
@@ -193,6 +198,8 @@ class _Cell:
     texture: pv.Texture | None = None
     caption: str = ""
     fitted_width: int = -1  # the cell width the caption's lines were broken for
+    text_height: int = 0  # pixels the broken caption needs
+    band: Any = None  # the renderer above the picture that holds the caption
     lit: bool = False
     visible: bool = True
     dimmed: bool = False
@@ -214,7 +221,11 @@ class PyVistaRenderer(Renderer):
 
     Captions and notices are plain ``vtkTextActor`` objects at a fixed pixel size (the
     platform's font size, as the window passes it), not pyvista's corner annotations,
-    which shrink long texts.
+    which shrink long texts. A cell that shows the mesh is two renderers: its caption in a
+    band across the top (one height for every such cell, the tallest caption's, so the
+    linked camera sees the same picture in each) and the picture below it, whose
+    viewport is what the camera's aspect and the scene mode's projection use. A cell
+    without the mesh (text and colour bars) keeps its caption in its own renderer.
 
     Parameters
     ----------
@@ -233,9 +244,15 @@ class PyVistaRenderer(Renderer):
         self._window: Any = None
         self._start = 0
         self._closed = False
+        self._rects: list[Rect | None] = [
+            tuple(float(v) for v in ren.GetViewport()) for ren in plotter.renderers]  # type: ignore[misc]
+        self._band = 0  # the caption band's height in pixels
+        self._placed: tuple[Any, ...] = ()  # what the viewports were last computed from
+        self._dolly = 1.0
         plotter.set_background("white")
         for cell in range(self._n):
             self._add(cell)
+            self._cells[cell].band = self._band_renderer()
         plotter.link_views()
         self._observe()
 
@@ -278,14 +295,14 @@ class PyVistaRenderer(Renderer):
     def set_text(self, cell: int, text: str, size: int, colour: str = "#000000") -> None:
         c = self._cells[cell]
         if c.text is None:
-            c.text = self._text_actor(cell, (_TEXT_MARGIN, 1.0 - _TEXT_MARGIN), top=True)
-            c.text.GetTextProperty().SetBackgroundColor(1.0, 1.0, 1.0)
-            c.text.GetTextProperty().SetBackgroundOpacity(0.75)
+            c.text = self._text_actor(self._text_holder(cell), (0.0, 0.0), top=True)
+            c.text.GetPositionCoordinate().SetCoordinateSystemToViewport()  # pixels
         prop = c.text.GetTextProperty()
         prop.SetFontSize(int(size))
         prop.SetColor(*_rgb(colour))
         c.caption = text
         self._fit_text(cell)
+        self._place()
 
     def _fit_text(self, cell: int) -> None:
         """Break the caption's lines between words to fit the cell's width (a word wider
@@ -293,7 +310,7 @@ class PyVistaRenderer(Renderer):
         import vtk
 
         c = self._cells[cell]
-        width = int(self.plotter.renderers[cell].GetSize()[0])
+        width = self._cell_width(cell)
         c.fitted_width = width
         room = width * (1.0 - 2 * _TEXT_MARGIN) - 2
         measure = vtk.vtkTextRenderer.GetInstance()
@@ -315,11 +332,83 @@ class PyVistaRenderer(Renderer):
                     lines.append(cur)
                     cur = "  " + word  # a continued line is indented
             lines.append(cur)
-        c.text.SetInput("\n".join(lines))
+        text = "\n".join(lines)
+        c.text.SetInput(text)
+        box = [0, 0, 0, 0]
+        measure.GetBoundingBox(prop, text, box, dpi)
+        c.text_height = 0 if not text.strip() else int(box[3] - box[2]) + 2 * _BAND_PAD
+
+    def _cell_width(self, cell: int) -> int:
+        """``cell``'s width in pixels (the whole window's while it is hidden)."""
+        rect = self._rects[cell]
+        width = int(self.plotter.render_window.GetSize()[0])
+        return width if rect is None else int(round((rect[2] - rect[0]) * width))
+
+    def _text_holder(self, cell: int) -> Any:
+        """The renderer ``cell``'s caption is drawn in: the band above a mesh, else the cell."""
+        c = self._cells[cell]
+        return c.band if c.visible else self.plotter.renderers[cell]
+
+    def _band_renderer(self) -> Any:
+        """A renderer for one caption band: white, drawn only where its cell is, and never
+        the target of a mouse drag (the drag turns the linked camera of the pictures)."""
+        import vtk
+
+        ren = vtk.vtkRenderer()
+        ren.SetBackground(1.0, 1.0, 1.0)
+        ren.SetInteractive(False)
+        ren.SetViewport(0.0, 0.0, 0.001, 0.001)
+        ren.SetDraw(False)
+        self.plotter.render_window.AddRenderer(ren)
+        return ren
+
+    def caption_band(self) -> int:
+        """The height in pixels of the band above every picture that holds its caption."""
+        return self._band
+
+    def _place(self, force: bool = False) -> None:
+        """Each cell's renderers: its caption band (the tallest caption of the cells showing
+        the mesh) above its picture. The band grows at once, and shrinks only when the cells
+        change (a layout, a window size): a frame's caption one line shorter than the last
+        does not make the pictures jump. When the band changes the mesh is fitted again."""
+        width, height = (int(v) for v in self.plotter.render_window.GetSize())
+        key = (width, height, tuple(self._rects), tuple(c.visible for c in self._cells))
+        shown = [k for k, r in enumerate(self._rects) if r is not None and self._cells[k].visible]
+        need = max([self._cells[k].text_height for k in shown] or [0])
+        band = need if force or key != self._placed else max(need, self._band)
+        if height > 0 and shown:
+            cell_h = min(self._rects[k][3] - self._rects[k][1] for k in shown) * height  # type: ignore[index]
+            band = min(band, int(_BAND_MAX * cell_h))
+        changed = band != self._band
+        self._band, self._placed = band, key
+        frac = band / height if height > 0 else 0.0
+        for k, (ren, rect) in enumerate(zip(self.plotter.renderers, self._rects, strict=True)):
+            c = self._cells[k]
+            if rect is None:
+                for r in (ren, c.band):
+                    r.SetViewport(0.0, 0.0, 0.001, 0.001)
+                    r.SetDraw(False)
+                continue
+            x0, y0, x1, y1 = rect
+            ren.SetDraw(True)
+            if c.visible:
+                ren.SetViewport(x0, y0, x1, y1 - frac)
+                c.band.SetViewport(x0, y1 - frac, x1, y1)
+                c.band.SetDraw(band > 0)
+            else:
+                ren.SetViewport(x0, y0, x1, y1)
+                c.band.SetViewport(0.0, 0.0, 0.001, 0.001)
+                c.band.SetDraw(False)
+            if c.text is not None:
+                top = band if c.visible else (y1 - y0) * height
+                c.text.GetPositionCoordinate().SetValue(
+                    _TEXT_MARGIN * (x1 - x0) * width, top - _BAND_PAD)
+        if changed and not force:
+            self.fit(self._dolly)
 
     def text_box(self, cell: int) -> tuple[int, int, int, int]:
         """The caption's pixel box ``(x0, x1, y0, y1)`` in the window, for tests."""
-        actor, ren = self._cells[cell].text, self.plotter.renderers[cell]
+        actor, ren = self._cells[cell].text, self._text_holder(cell)
         box = [0.0] * 4
         actor.GetBoundingBox(ren, box)  # relative to the anchor
         x, y = actor.GetPositionCoordinate().GetComputedDisplayValue(ren)
@@ -342,7 +431,8 @@ class PyVistaRenderer(Renderer):
     def set_overlay(self, cell: int, text: str | None, size: int) -> None:
         c = self._cells[cell]
         if c.notice is None:
-            c.notice = self._text_actor(cell, (0.5, 0.5), top=False, centre=True)
+            c.notice = self._text_actor(self.plotter.renderers[cell], (0.5, 0.5), top=False,
+                                        centre=True)
             prop = c.notice.GetTextProperty()
             prop.SetColor(1.0, 1.0, 1.0)
             prop.SetBackgroundColor(0.15, 0.15, 0.15)
@@ -405,17 +495,24 @@ class PyVistaRenderer(Renderer):
                 for b in self._cells[cell].bars]
 
     def set_mesh_visible(self, cell: int, visible: bool) -> None:
-        self._cells[cell].visible = bool(visible)
-        self._cells[cell].actor.SetVisibility(bool(visible))
+        c = self._cells[cell]
+        if c.text is not None:
+            self._text_holder(cell).RemoveViewProp(c.text)
+        c.visible = bool(visible)
+        c.actor.SetVisibility(bool(visible))
+        if c.text is not None:
+            self._text_holder(cell).AddViewProp(c.text)
+        self._place()
 
     def set_viewports(self, rects: Sequence[Rect | None]) -> None:
-        for ren, rect in zip(self.plotter.renderers, rects, strict=True):
-            if rect is None:
-                ren.SetViewport(0.0, 0.0, 0.001, 0.001)
-                ren.SetDraw(False)
-            else:
-                ren.SetViewport(*rect)
-                ren.SetDraw(True)
+        if len(rects) != self._n:
+            raise ValueError(f"{len(rects)} viewports for {self._n} cells")
+        self._rects = [None if r is None else tuple(float(v) for v in r)  # type: ignore[misc]
+                       for r in rects]
+        for cell in range(self._n):
+            if self._cells[cell].text is not None:
+                self._fit_text(cell)  # the cell's width may have changed
+        self._place(force=True)
 
     def camera(self, cell: int) -> RCamera:
         ren = self.plotter.renderers[cell]
@@ -435,6 +532,8 @@ class PyVistaRenderer(Renderer):
         self.fit(dolly)
 
     def fit(self, dolly: float) -> None:
+        self._dolly = float(dolly)
+        self._place()
         ren = self.plotter.renderers[0]
         ren.reset_camera()
         ren.camera.Dolly(dolly)
@@ -451,9 +550,10 @@ class PyVistaRenderer(Renderer):
     def _refit(self, *_args: Any) -> None:
         """Break the captions anew where a cell's width changed (layout, window size); runs
         before every render (also those the Qt widget starts itself, as on a resize)."""
-        for cell, (c, ren) in enumerate(zip(self._cells, self.plotter.renderers, strict=True)):
-            if c.text is not None and int(ren.GetSize()[0]) != c.fitted_width:
+        for cell, c in enumerate(self._cells):
+            if c.text is not None and self._cell_width(cell) != c.fitted_width:
                 self._fit_text(cell)
+        self._place()
 
     def image(self) -> np.ndarray:
         self.render()
@@ -472,6 +572,8 @@ class PyVistaRenderer(Renderer):
             self._observed.RemoveObserver(self._tag)
             self._window.RemoveObserver(self._start)
         self._observed = None
+        for c in self._cells:
+            self.plotter.render_window.RemoveRenderer(c.band)
         self.plotter.close()
 
     # ---- internals -------------------------------------------------------------------
@@ -495,8 +597,8 @@ class PyVistaRenderer(Renderer):
         c.actor.prop.color = (base, base, base)
         c.actor.prop.opacity = 0.35 if c.dimmed else 1.0
 
-    def _text_actor(self, cell: int, at: tuple[float, float], top: bool,
-                    centre: bool = False) -> Any:
+    @staticmethod
+    def _text_actor(ren: Any, at: tuple[float, float], top: bool, centre: bool = False) -> Any:
         import vtk
 
         actor = vtk.vtkTextActor()
@@ -511,7 +613,7 @@ class PyVistaRenderer(Renderer):
         if centre:
             prop.SetJustificationToCentered()
             prop.SetVerticalJustificationToCentered()
-        self.plotter.renderers[cell].AddViewProp(actor)
+        ren.AddViewProp(actor)
         return actor
 
     def _subplot(self, cell: int) -> None:

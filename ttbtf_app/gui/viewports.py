@@ -270,6 +270,10 @@ class ViewportsView(QWidget):
         if not self._closed and self.scene.scene_mode:
             self._timer.start()
 
+    def frame_pending(self) -> bool:
+        """A camera or light move is gathered and about to ask for a scene frame."""
+        return self._timer.isActive()
+
     # ---- meshes --------------------------------------------------------------------------
     def mesh_key(self) -> str:
         return str(self.mesh_combo.currentData())
