@@ -72,6 +72,23 @@ def test_job_list_keeps_running_and_queued_on_top_and_says_cancelling(qtbot, loa
     assert panel.rows[0].status.text().startswith("done in ")
 
 
+def test_a_job_the_same_as_one_queued_or_running_is_not_queued_again(qtbot, loaded, gate):
+    """A new mode order with N-SVD ticked too: the TT runs in the new order, the Tucker
+    (order-invariant: the same job) is not queued a second time, and the status bar says so."""
+    w = loaded
+    w.compression.set_methods(["tt", "tucker"])
+    first = w.run_jobs()
+    qtbot.waitUntil(gate.entered.is_set, timeout=TIMEOUT)
+    w.compression.set_order(list("lxycv"))
+    again = w.run_jobs()
+    assert [j.title for j in again] == ["TT eps 0.05, order lxycv"]
+    assert "not again: Tucker eps 0.05" in w.statusBar().currentMessage()
+    for job in [*first, *again]:
+        w.controller.jobs.cancel(job)
+    gate.release.set()
+    qtbot.waitUntil(lambda: not w.controller.jobs.active(), timeout=TIMEOUT)
+
+
 def test_a_job_has_one_tqdm_style_estimate(qtbot, monkeypatch):
     from ttbtf_app.gui import jobs
     from ttbtf_app.gui.jobsview import status_text

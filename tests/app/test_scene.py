@@ -282,3 +282,33 @@ def test_captions_sit_in_a_band_above_the_pictures_never_over_them():
         assert rows.max() - rows.min() > 0.6 * min(w, h)  # and is fitted, not shrunk away
     finally:
         s.close()
+
+
+@pytest.mark.parametrize("name", MESHES)
+@pytest.mark.parametrize("methods", [["tt"], ["tt", "tucker", "pca"]])
+def test_every_mesh_is_fitted_whole_into_its_pictures(name, methods):
+    """Wide cells (one method) and narrow ones (three): the mesh's outline fills most of
+    the picture's width or height and touches none of its edges (the cloth's folds hang
+    lower than its bounding sphere suggests, a sphere is smaller than its box)."""
+    cells = len(default_slots())
+    p = pv.Plotter(off_screen=True, shape=(1, cells), border=False, window_size=(900, 520))
+    s = Scene(PyVistaRenderer(p), font_size=13)
+    try:
+        s.set_methods(methods)
+        s.set_mesh(name)
+        for slot in s.shown:
+            if slot != INFO:
+                s.set_texture(slot, None, "eps 0.05, order xycvl\n34 KB, 33.5 dB (newest)")
+        s.render()
+        shot = s.image()
+        k = s.slots.index("tt")
+        (ox, oy), (w, h) = p.renderers[k].GetOrigin(), p.renderers[k].GetSize()
+        pic = shot[shot.shape[0] - (oy + h):shot.shape[0] - oy, ox:ox + w].astype(int)
+        mesh = np.abs(pic - 255).sum(axis=2) > 30  # grey mesh on white
+        rows, cols = np.flatnonzero(mesh.any(axis=1)), np.flatnonzero(mesh.any(axis=0))
+        assert rows.size and cols.size
+        assert rows.min() > 0 and rows.max() < h - 1 and cols.min() > 0 and cols.max() < w - 1
+        span = max((rows.max() - rows.min() + 1) / h, (cols.max() - cols.min() + 1) / w)
+        assert span > 0.8, span
+    finally:
+        s.close()

@@ -115,19 +115,35 @@ class Controller(QObject):
 
     # ---- jobs ---------------------------------------------------------------------------
     def run(self, specs: list[JobSpec]) -> list[Job]:
-        """Queue compression jobs on the open dataset's original."""
+        """Queue compression jobs on the open dataset's original.
+
+        A spec the same as a job still queued or running on this dataset is skipped (its
+        :meth:`~ttbtf_app.session.JobSpec.describe` names the order only for an
+        order-sensitive method, so a new order with Tucker ticked does not queue the same
+        Tucker again); the status bar says so.
+        """
         if self.dataset is None or self.dataset.btf is None:
             self.failed.emit("Nothing to compress", "Open a BTF first (a compressed file has "
                              "no original to compress).", True)
             return []
         btf = self.dataset.btf
-        out = []
+        busy = {j.spec_key for j in self.jobs.active()
+                if j.context is self.dataset}
+        out, skipped = [], []
         for spec in specs:
+            key = (spec.describe(), spec.storage)
+            if key in busy:
+                skipped.append(spec.describe())
+                continue
+            busy.add(key)
             job = self.jobs.submit(spec.describe(),
                                    partial(ses.run_job, btf, spec))
             job.context = self.dataset
+            job.spec_key = key
             out.append(job)
-        self.message.emit(f"Queued {len(out)} job(s)", 3000)
+        note = (f"; not again: {', '.join(skipped)} (the same job is queued or running)"
+                if skipped else "")
+        self.message.emit(f"Queued {len(out)} job(s){note}", 8000 if skipped else 3000)
         return out
 
     def save(self, path: str, compressed: Any) -> Job:

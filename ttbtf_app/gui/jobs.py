@@ -85,6 +85,7 @@ class Job(QObject):
         self.error_title = "Job failed"  # what the window says when it fails
         self.path: str | None = None  # the file the job reads or writes, if any
         self.context: Any = None  # what the job was started for (the window's dataset)
+        self.spec_key: Any = None  # what makes two jobs the same (a compression's settings)
         self.warnings: list[str] = []  # warnings the work raised, shown with the job
         self._rate_n, self._rate_t = EMA(SMOOTHING), EMA(SMOOTHING)  # as tqdm smooths
         self._last: tuple[float, float] | None = None  # (fraction, time) of the last report

@@ -36,6 +36,8 @@ _TEXT_MARGIN = 0.015
 _BAND_PAD = 3
 #: The caption band's largest share of a cell's height (a taller caption is cut).
 _BAND_MAX = 0.5
+#: At most this many of the mesh's points are projected to fit the camera to its outline.
+_FIT_POINTS = 20000
 
 
 class Renderer(abc.ABC):
@@ -91,12 +93,14 @@ class Renderer(abc.ABC):
 
     @abc.abstractmethod
     def set_camera(self, position: Sequence[float], focal_point: Sequence[float],
-                   up: Sequence[float], dolly: float) -> None:
-        """Point the linked camera, then fit the mesh and move in by ``dolly``."""
+                   up: Sequence[float], fill: float) -> None:
+        """Point the linked camera, then :meth:`fit` the mesh."""
 
     @abc.abstractmethod
-    def fit(self, dolly: float) -> None:
-        """Fit the mesh into the cells keeping the viewing angle, then move in by ``dolly``."""
+    def fit(self, fill: float) -> None:
+        """Move the camera along its view direction until the mesh's outline, as the
+        camera sees it, spans ``fill`` of the pictures' width or height (whichever it
+        reaches first), centred, keeping the viewing angle."""
 
     @abc.abstractmethod
     def on_camera_moved(self, callback: Callable[[], None] | None) -> None:
@@ -248,7 +252,7 @@ class PyVistaRenderer(Renderer):
             tuple(float(v) for v in ren.GetViewport()) for ren in plotter.renderers]  # type: ignore[misc]
         self._band = 0  # the caption band's height in pixels
         self._placed: tuple[Any, ...] = ()  # what the viewports were last computed from
-        self._dolly = 1.0
+        self._fill = 0.9
         plotter.set_background("white")
         for cell in range(self._n):
             self._add(cell)
@@ -404,7 +408,7 @@ class PyVistaRenderer(Renderer):
                 c.text.GetPositionCoordinate().SetValue(
                     _TEXT_MARGIN * (x1 - x0) * width, top - _BAND_PAD)
         if changed and not force:
-            self.fit(self._dolly)
+            self.fit(self._fill)
 
     def text_box(self, cell: int) -> tuple[int, int, int, int]:
         """The caption's pixel box ``(x0, x1, y0, y1)`` in the window, for tests."""
@@ -526,17 +530,35 @@ class PyVistaRenderer(Renderer):
                        clipping=None)
 
     def set_camera(self, position: Sequence[float], focal_point: Sequence[float],
-                   up: Sequence[float], dolly: float) -> None:
+                   up: Sequence[float], fill: float) -> None:
         cam = self.plotter.renderers[0].camera
         cam.position, cam.focal_point, cam.up = tuple(position), tuple(focal_point), tuple(up)
-        self.fit(dolly)
+        self.fit(fill)
 
-    def fit(self, dolly: float) -> None:
-        self._dolly = float(dolly)
+    def fit(self, fill: float) -> None:
+        """VTK's reset (the mesh's bounding sphere in view, centred), then the distance
+        corrected on the projected points - a bounding sphere is much larger than a flat
+        or draped outline - a few times, as a perspective view is not linear in it."""
+        self._fill = float(fill)
         self._place()
-        ren = self.plotter.renderers[0]
+        shown = [k for k, r in enumerate(self._rects) if r is not None and self._cells[k].visible]
+        k = shown[0] if shown else 0
+        ren = self.plotter.renderers[k]  # a picture the camera is seen in (all alike)
         ren.reset_camera()
-        ren.camera.Dolly(dolly)
+        points = np.asarray(self._mesh.points, dtype=np.float64)
+        points = points[::max(1, len(points) // _FIT_POINTS)]
+        cam = ren.GetActiveCamera()
+        for _ in range(6):
+            sx, sy, depth = self.camera(k).project(points)
+            if not cam.GetParallelProjection() and (depth <= 0).any():
+                break  # the camera is inside the mesh: VTK's reset is as good as it gets
+            reach = float(max(np.abs(sx).max(), np.abs(sy).max()))
+            if not np.isfinite(reach) or reach <= 0 or abs(reach / fill - 1.0) < 0.01:
+                break
+            if cam.GetParallelProjection():
+                cam.SetParallelScale(cam.GetParallelScale() * reach / fill)
+            else:
+                cam.Dolly(fill / reach)
         ren.reset_camera_clipping_range()
 
     def on_camera_moved(self, callback: Callable[[], None] | None) -> None:

@@ -50,8 +50,8 @@ _CAMERAS = {
     "cloth": ((1.0, -1.3, 1.1), (0, 0, -0.25), (0, 0, 1)),
     "sphere": ((0, -2.2, 0.9), (0, 0, 0), (0, 0, 1)),
 }
-#: How far to move in after VTK's fit: its bounding sphere is larger than these outlines.
-_DOLLY = {"plane": 1.38, "sphere": 1.45, "cylinder": 1.15, "cloth": 1.15}
+#: How much of a picture's width or height the mesh's outline spans after a fit.
+FILL = 0.92
 
 
 def default_slots() -> tuple[str, ...]:
@@ -287,8 +287,8 @@ class Scene:
         self.renderer.save(path)
 
     def fit_camera(self) -> None:
-        """Fit the mesh into its viewport (VTK accounts for narrow viewports), keeping the angle."""
-        self.renderer.fit(_DOLLY.get(self.mesh_name, 1.1))
+        """Fit the mesh's outline into its pictures (:data:`FILL` of their width or height)."""
+        self.renderer.fit(FILL)
 
     def close(self) -> None:
         self.renderer.close()
@@ -309,4 +309,4 @@ class Scene:
 
     def _reset_camera(self) -> None:
         position, focal, up = _CAMERAS.get(self.mesh_name, _CAMERAS["sphere"])
-        self.renderer.set_camera(position, focal, up, _DOLLY.get(self.mesh_name, 1.1))
+        self.renderer.set_camera(position, focal, up, FILL)
