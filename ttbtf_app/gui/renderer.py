@@ -548,6 +548,8 @@ class PyVistaRenderer(Renderer):
         points = np.asarray(self._mesh.points, dtype=np.float64)
         points = points[::max(1, len(points) // _FIT_POINTS)]
         cam = ren.GetActiveCamera()
+        if min(ren.GetSize()) < 2:
+            return  # not laid out yet (a window before it is shown): fitted on its first resize
         for _ in range(6):
             sx, sy, depth = self.camera(k).project(points)
             if not cam.GetParallelProjection() and (depth <= 0).any():
