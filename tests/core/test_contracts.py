@@ -4,7 +4,8 @@
   nothing from the decompositions up; ttcore's layers only import downwards;
 - ttcore imports no Qt, VTK, pyvista or matplotlib;
 - the app imports ttcore only through its public modules;
-- there is no import cycle in ttcore (a strongly connected component of the module graph).
+- there is no import cycle in ttcore or the app (a strongly connected component of the
+  module graph, function-level imports included, ``if TYPE_CHECKING:`` ones aside).
 """
 
 from __future__ import annotations
@@ -93,21 +94,26 @@ def _cycles(graph: grimp.ImportGraph, modules: set[str]) -> list[list[str]]:
 
 @pytest.fixture(scope="module")
 def graph() -> grimp.ImportGraph:
-    return grimp.build_graph("ttcore", exclude_type_checking_imports=True, cache_dir=None)
+    return grimp.build_graph("ttcore", "ttbtf_app", exclude_type_checking_imports=True,
+                             cache_dir=None)
 
 
-def test_no_import_cycle_in_ttcore(graph):
+def test_no_import_cycle_in_ttcore_or_the_app(graph):
     modules = set(graph.modules)
     assert _cycles(graph, modules) == []
 
 
-def test_the_cycle_finder_finds_a_cycle(graph):
-    graph.add_import(importer="ttcore.linalg.norms", imported="ttcore.codec.result")
+@pytest.mark.parametrize(("importer", "imported"), [
+    ("ttcore.linalg.norms", "ttcore.codec.result"),
+    ("ttbtf_app.cli.common", "ttbtf_app.cli.run"),     # run imports common (through parser)
+])
+def test_the_cycle_finder_finds_a_cycle(graph, importer, imported):
+    graph.add_import(importer=importer, imported=imported)
     try:
         found = _cycles(graph, set(graph.modules))
     finally:
-        graph.remove_import(importer="ttcore.linalg.norms", imported="ttcore.codec.result")
-    assert any("ttcore.linalg.norms" in c and "ttcore.codec.result" in c for c in found)
+        graph.remove_import(importer=importer, imported=imported)
+    assert any(importer in c and imported in c for c in found)
 
 
 # ---- sizes ---------------------------------------------------------------------------------
