@@ -110,6 +110,12 @@ def test_bad_parameters(btf):
         codec.compress(btf, "pca", components=[2, 3])
     with pytest.raises(ValueError, match="channels"):
         codec.compress(btf, "pca", channels="yuv")
+    # non-finite values are refused before any SVD (gesdd on an Inf never returned)
+    for bad in (np.nan, np.inf):
+        a = btf.data.astype(np.float32)
+        a[1, 2, 0, 3, 4] = bad
+        with pytest.raises(ValueError, match="1 NaN or Inf"):
+            pca(a, 0.1)
 
 
 @pytest.mark.parametrize("group_axis", [None, 2])

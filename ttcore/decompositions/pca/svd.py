@@ -17,7 +17,7 @@ import warnings
 import numpy as np
 from numpy.typing import DTypeLike
 
-from ..._validate import ToleranceWarning, check_eps
+from ..._validate import ToleranceWarning, check_array, check_eps
 from ...linalg.operands import Matrix
 from ...linalg.truncation import truncate
 from ...progress import ProgressCallback, report, scaled
@@ -55,12 +55,18 @@ def pca(array: np.ndarray, eps: float | None = None, components: int | None = No
     MatrixSVD
         With ``error`` the measured relative error and ``norm`` the input's norm.
 
+    Raises
+    ------
+    ValueError
+        For an empty array or one holding NaN or Inf (as every kernel: a LAPACK SVD of
+        non-finite values may never return), a bad ``eps`` or ``components``.
+
     Warns
     -----
     ToleranceWarning
         When ``components`` binds and the error exceeds ``eps``.
     """
-    a = np.asarray(array)
+    a = check_array(array)
     if eps is None and components is None:
         raise ValueError("give eps or components")
     if eps is not None:
