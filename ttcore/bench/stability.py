@@ -3,7 +3,8 @@
 Every case builds a small tensor that stresses one failure mode (degenerate,
 incompressible, ill-conditioned, out of float16 range, broken), runs the kernel of
 every registered method that declares one (:class:`ttcore.methods.Kernel`, in the
-method's own files: TT-SVD and Tucker) on it, and classifies what happened:
+method's own files: TT-SVD, Tucker and the PCA's truncated SVD) on it, and classifies
+what happened:
 
 ``ok``
     A result came back, its reported error equals the true error (measured on

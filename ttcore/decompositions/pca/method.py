@@ -6,7 +6,7 @@ from typing import Any
 
 import numpy as np
 
-from ...methods import DEFAULT_EPS, Method, Param, register
+from ...methods import DEFAULT_EPS, Kernel, Method, Param, register
 from ...progress import ProgressCallback
 from .match import DEFAULT_RATIO_POINTS, match_pca, sweep_pca
 from .svd import pca
@@ -30,6 +30,12 @@ def _compress(array: np.ndarray, *, eps: float | None, ranks: Any, order: tuple[
     return dec, {"components": None if ranks is None else int(ranks), "channels": channels}
 
 
+def _kernel(array: np.ndarray, eps: float, limit: int | None) -> MatrixSVD:
+    """Truncated SVD of any array for the stability matrix: rows are the first half of the
+    modes (the first 3 of a BTF's 5, as :func:`_compress`), ``limit`` caps the components."""
+    return pca(array, eps, limit, split=(array.ndim + 1) // 2)
+
+
 METHOD = register(Method(
     name="pca", label="PCA (matrix SVD)", short="PCA", summary="matrix SVD baseline",
     colour="#2ca02c", marker="^", decomposition=MatrixSVD, compress=_compress,
@@ -40,5 +46,5 @@ METHOD = register(Method(
             Param("channels", default="joint", help="one SVD, or one per colour channel",
                   choices=("joint", "separate"))),
     order_sensitive=False, match=match_pca, sweep=sweep_pca, sweep_axis="ratio",
-    sweep_points=DEFAULT_RATIO_POINTS,
+    sweep_points=DEFAULT_RATIO_POINTS, kernel=Kernel(_kernel, "cap"),
     position=1))    # listed after the paper's two methods (the TT stays the default)
