@@ -219,7 +219,10 @@ def test_error_maps_share_one_colour_scale_by_default(qtbot, loaded):
     assert frame.scale.of("tt") == pytest.approx(tops["tt"])
     assert frame.scale.of("tucker") == pytest.approx(tops["tucker"])
     assert "own scale" in scene.caption(error_slot("tucker"))
-    assert sorted(r[1] for _t, r in scene.renderer.colour_bars(info)) == sorted(tops.values())
+    # one bar, in percent of each map's top - the tops are in the captions
+    (title, span), = scene.renderer.colour_bars(info)
+    assert span == (0.0, 100.0) and "each map's top" in title
+    assert f"RMS 0 - {tops['tt']:.3g} (own scale)" in scene.caption(error_slot("tt"))
     assert len({ax.images[0].norm.vmax for ax in maps._spatial_axes}) == 2
 
 

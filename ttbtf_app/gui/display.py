@@ -254,13 +254,17 @@ class Display(QObject):
         scene.render()
 
     def _colour_bars(self, frame: Frame) -> None:
-        """One bar for all error maps on the shared scale, else one per shown method."""
+        """One bar in the info cell either way: the shared scale in the error's unit, or -
+        each map on its own scale - in percent of a map's top, which its caption states
+        (one bar per method did not fit under the info text in a small window)."""
         shown = [m for m in self.scene.shown_methods if m in frame.errors]
         unit = self.error_maps.unit(short=True)
-        if frame.scale.shared and shown:
+        if not shown:
+            bars: list[tuple[str, float]] = []
+        elif frame.scale.shared:
             bars = [(f"{unit}\nall methods", frame.scale.of(shown[0]))]
         else:
-            bars = [(f"{self.scene.titles[m]}\n{unit}", frame.scale.of(m)) for m in shown]
+            bars = [("% of each map's top\n(the tops: in the captions)", 100.0)]
         self.scene.set_colour_bars(bars)
 
     def _caption(self, slot: str, frame: Frame) -> str:
