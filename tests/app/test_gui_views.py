@@ -392,3 +392,33 @@ def test_switching_meshes_in_scene_mode_shows_no_old_picture(qtbot, loaded, monk
     assert vp.scene.texture_image("original") is not None and not vp.scene.stale
     assert np.asarray(vp.scene.texture_image("original")).shape[:2] == \
         w.display.last_scene_frame.atlas
+
+
+def test_the_window_shows_the_same_picture_in_slice_and_scene_mode_at_a_sampled_view(
+        qtbot, loaded):
+    """The plane seen from above (view 0 for the texels near the middle) under a sampled
+    light: the scene mode's atlas of the original, rows as the screen shows them, is the
+    slice the slice mode shows - x right, y down in both, no mirror image."""
+    w = loaded
+    vp, lights = w.viewports, w.dataset.lights
+    k = next(i for i in range(len(lights.theta)) if round(lights.theta[i]) == 45
+             and round(lights.phi[i]) % 90 != 0)  # a light not symmetric about x or y
+    with qtbot.waitSignal(w.frame_shown, timeout=TIMEOUT):
+        w.light_picker.set_index(k)
+    assert w.view_picker.index() == 0 and vp.mesh_key() == "plane"
+    slice_rgb = np.asarray(w.display.frame.rgb["original"])
+    vp.fill.setValue(0)  # the key light only
+    vp.set_light(-float(lights.phi[k]), 90.0 - float(lights.theta[k]))
+    vp.texture_combo.setCurrentIndex(vp.texture_combo.findData(128))
+    with qtbot.waitSignal(w.frame_shown, timeout=TIMEOUT):
+        vp.set_scene_mode(True)
+    qtbot.waitUntil(lambda: not w.display.frame_task.busy, timeout=TIMEOUT)
+    frame = w.display.last_scene_frame
+    atlas = np.asarray(frame.rgb["original"])[::-1]  # atlas rows run up the texture
+    size = slice_rgb.shape[0]
+    block = atlas.shape[0] // size
+    middle = range(size // 2 - 2, size // 2 + 2)  # texels seen within 7 degrees of the normal
+    for y in middle:
+        for x in middle:
+            np.testing.assert_array_equal(atlas[block * y + block // 2, block * x + block // 2],
+                                          slice_rgb[y, x], err_msg=f"texel x={x}, y={y}")
