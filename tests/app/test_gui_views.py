@@ -386,6 +386,7 @@ def test_switching_meshes_in_scene_mode_shows_no_old_picture(qtbot, loaded, monk
     # the per-texel maps are the pickers' slice's: a scene frame does not replace them, so
     # they are not marked as being updated (they stayed so for good)
     assert "spatial" not in w.error_maps.stale
+    assert "leave scene mode to choose another" in w.error_maps.info.text()
     with qtbot.waitSignal(w.frame_shown, timeout=TIMEOUT):
         held.release.set()
     qtbot.waitUntil(lambda: not w.display.frame_task.busy, timeout=TIMEOUT)

@@ -336,6 +336,9 @@ class Display(QObject):
     def scene_mode_changed(self, on: bool) -> None:
         if not on:
             self.frame_task.cancel()
+        # the per-texel maps stay the pickers' slice, and the pickers are off in scene mode
+        self.error_maps.set_spatial_hint(" (the direction pickers' slice: leave scene mode "
+                                         "to choose another)" if on else "")
         self.request_frame()
 
     def mesh_changed(self) -> None:

@@ -105,6 +105,7 @@ class ErrorMapsWidget(QWidget):
         self.shared = True
         self.rows: list[MapRow] = []
         self.spatial_note = "needs a result and the original"
+        self.spatial_hint = ""
         self.angular_note = ""
         self.stale: set[str] = set()  # "spatial" and/or "angular" while newer maps come
         self._spatial_axes: list[Any] = []
@@ -138,6 +139,11 @@ class ErrorMapsWidget(QWidget):
             r.spatial = maps.get(r.method)
         self.spatial_note = note
         self.stale.discard("spatial")
+        self.redraw()
+
+    def set_spatial_hint(self, hint: str) -> None:
+        """Words after the per-texel maps' note (scene mode: how to choose their slice)."""
+        self.spatial_hint = hint
         self.redraw()
 
     def set_angular(self, maps: Mapping[str, np.ndarray], note: str) -> None:
@@ -186,7 +192,7 @@ class ErrorMapsWidget(QWidget):
         scale = "one scale for all methods" if self.shared else "one scale per map"
         self.info.setText(f"Colour: {self.unit()}, 0 black to the top of the scale yellow "
                           f"({scale}; the toggle is above the 3-D view). Left: per texel, "
-                          f"{self.spatial_note}. Right: over views x lights, "
+                          f"{self.spatial_note}{self.spatial_hint}. Right: over views x lights, "
                           f"{self.angular_note or 'click a texel'}.")
         self.figure.clear()
         self._spatial_axes = []

@@ -214,6 +214,12 @@ class _Cell:
     bars: list[Any] = field(default_factory=list)
 
 
+def _rect(values: Sequence[float]) -> Rect:
+    """``(x0, y0, x1, y1)`` as floats."""
+    x0, y0, x1, y1 = (float(v) for v in values)
+    return x0, y0, x1, y1
+
+
 def _rgb(colour: str) -> tuple[float, float, float]:
     from matplotlib.colors import to_rgb
 
@@ -248,8 +254,7 @@ class PyVistaRenderer(Renderer):
         self._window: Any = None
         self._start = 0
         self._closed = False
-        self._rects: list[Rect | None] = [
-            tuple(float(v) for v in ren.GetViewport()) for ren in plotter.renderers]  # type: ignore[misc]
+        self._rects: list[Rect | None] = [_rect(ren.GetViewport()) for ren in plotter.renderers]
         self._band = 0  # the caption band's height in pixels
         self._placed: tuple[Any, ...] = ()  # what the viewports were last computed from
         self._fill = 0.9
@@ -381,7 +386,7 @@ class PyVistaRenderer(Renderer):
         need = max([self._cells[k].text_height for k in shown] or [0])
         band = need if force or key != self._placed else max(need, self._band)
         if height > 0 and shown:
-            cell_h = min(self._rects[k][3] - self._rects[k][1] for k in shown) * height  # type: ignore[index]
+            cell_h = height * min(r[3] - r[1] for r in (self._rects[k] for k in shown) if r)
             band = min(band, int(_BAND_MAX * cell_h))
         changed = band != self._band
         self._band, self._placed = band, key
@@ -511,8 +516,7 @@ class PyVistaRenderer(Renderer):
     def set_viewports(self, rects: Sequence[Rect | None]) -> None:
         if len(rects) != self._n:
             raise ValueError(f"{len(rects)} viewports for {self._n} cells")
-        self._rects = [None if r is None else tuple(float(v) for v in r)  # type: ignore[misc]
-                       for r in rects]
+        self._rects = [None if r is None else _rect(r) for r in rects]
         for cell in range(self._n):
             if self._cells[cell].text is not None:
                 self._fit_text(cell)  # the cell's width may have changed
