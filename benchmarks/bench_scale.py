@@ -328,14 +328,16 @@ def part_batch(args: argparse.Namespace) -> dict[str, Any]:
                          "--batch-size", str(args.batch_size), "--blas", blas], args.timeout)
         obj = json.loads(res["stdout"].strip().splitlines()[-1]) if res["rc"] == 0 else {
             "stderr": res["stderr"]}
-        runs[label] = {"wall_s": res["wall_s"], "peak_rss_bytes": res["peak_rss_bytes"], **obj}
+        runs[label] = {"rc": res["rc"], "wall_s": res["wall_s"], "cpu_s": res["cpu_s"],
+                       "peak_rss_bytes": res["peak_rss_bytes"], **obj}
     d = Path(args.dir) / "batch"
     _empty(d)
     res = _measured([sys.executable, "-m", "ttbtf_app", "batch", *names, "--size",
                      str(args.batch_size), "-o", str(d), "--eps", "0.05", "--workers", "2",
                      "--json", "-q"], args.timeout)
     obj = json.loads(res["stdout"]) if res["rc"] == 0 else {"stderr": res["stderr"]}
-    runs["batch_workers2"] = {"wall_s": res["wall_s"], "peak_rss_bytes": res["peak_rss_bytes"],
+    runs["batch_workers2"] = {"rc": res["rc"], "wall_s": res["wall_s"], "cpu_s": res["cpu_s"],
+                              "peak_rss_bytes": res["peak_rss_bytes"],
                               "engine": obj.get("engine"), "rows": [_job_row(r) for r in
                                                                     obj.get("jobs", [])]}
     rows = {k: v.get("rows", []) for k, v in runs.items()}
@@ -348,7 +350,9 @@ def part_batch(args: argparse.Namespace) -> dict[str, Any]:
                 for a, b in zip(r, ref, strict=False)), default=math.inf)
     bw = runs["batch_workers2"]["wall_s"]
     return {**head, "runs": runs, "same_ranks": same, "max_error_difference": diff,
-            **{f"ratio_{label}_over_batch": runs[label]["wall_s"] / bw for label, _ in seq}}
+            # a ratio only between contenders that both finished
+            **{f"ratio_{label}_over_batch": runs[label]["wall_s"] / bw for label, _ in seq
+               if runs[label]["rc"] == 0 and runs["batch_workers2"]["rc"] == 0}}
 
 
 def _empty(d: Path) -> None:
