@@ -169,16 +169,22 @@ def explore(names: list[str], size: int, data: Path, knob: str, values: list[flo
 
     mats = importlib.import_module("ttcore.btf.synthetic._materials").MATERIALS
     for name in names:
-        for value in values:
-            tuning = dataclasses.replace(mats[name].tuning, **{knob: value})
-            btf = BTF(data=synth._generate(name, size, 0, tuning=tuning), views=bonn81(),
-                      lights=bonn81(), encoding="srgb8", name=name)
+        t0 = time.perf_counter()
+        if knob == "registration":  # a camera-stage knob: one render, exposed per value
+            arrays = synth._generate_registrations(name, size, 0, values)
+        else:
+            arrays = [synth._generate(name, size, 0, tuning=dataclasses.replace(
+                mats[name].tuning, **{knob: value})) for value in values]
+        t_gen = time.perf_counter() - t0
+        for value, array in zip(values, arrays, strict=True):
+            btf = BTF(data=array, views=bonn81(), lights=bonn81(), encoding="srgb8", name=name)
             ranks = _paper_ranks(name, size)
             t0 = time.perf_counter()
             m = codec.compress(btf, "tucker", ranks=ranks).metrics
             _merge(data / "explore.json", f"{name}@{size}@{knob}{value:g}",
                    {"size": size, "knob": knob, "value": value, "ranks": list(ranks),
                     "psnr": m["psnr"], "paper": synth.analogue(name).psnr,
+                    "t_generate_s": t_gen, "values_rendered_together": len(values),
                     "t_nsvd_s": time.perf_counter() - t0, **_context(name)})
             print(f"{name:20s} size {size} {knob} {value:g}: N-SVD {ranks} {m['psnr']:.2f} dB "
                   f"(paper {synth.analogue(name).psnr:.2f})", flush=True)

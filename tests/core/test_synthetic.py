@@ -487,6 +487,23 @@ def test_registration_moves_each_view_but_view_0():
                                  tuning=twelve), moved)
 
 
+def test_several_registrations_in_one_render_are_the_single_renders():
+    # the calibration sweeps the registration by rendering once and exposing per value: each
+    # result must be bit-identical to a render with that registration in the tuning (None =
+    # the tuning's own, here the wallpaper's calibrated one)
+    name = "embossed_wallpaper"
+    views, lights = np.array([V_NORMAL, GRAZING_X, GRAZING_Y]), np.array([L_FRONT, GRAZING_X])
+    values = [0.0, None, 24.0]
+    got = synth._generate_registrations(name, 16, 0, values, views, lights)
+    for value, image in zip(values, got, strict=True):
+        tune = MATS[name].tuning if value is None else dataclasses.replace(
+            MATS[name].tuning, registration=value)
+        assert np.array_equal(image, synth._generate(name, 16, 0, views, lights, tuning=tune))
+    assert not np.array_equal(got[0], got[2])  # 24 texels at 256 = 1.5 at 16: it moved
+    with pytest.raises(ValueError, match="registration"):
+        synth._generate_registrations(name, 16, 0, [-1.0], views, lights)
+
+
 def test_drape_is_parallax_that_varies_across_the_sample():
     # a sample that does not lie flat: seen head-on its texture stays in place, seen from 75
     # degrees it moves by h tan(theta) with h the undulation's local height, so different

@@ -104,6 +104,28 @@ def _generate(name: str, n: int, seed: int, views: NDArray[np.intp] | None = Non
     the material's calibrated one) and the switches turn single effects off or
     change them; tests and the calibration use them as controls.
     """
+    return _generate_registrations(name, n, seed, [None], views, lights, progress,
+                                   camera=camera, tuning=tuning, shadows=shadows,
+                                   specular=specular, parallax=parallax)[0]
+
+
+def _generate_registrations(name: str, n: int, seed: int,
+                            registrations: Sequence[float | None],
+                            views: NDArray[np.intp] | None = None,
+                            lights: NDArray[np.intp] | None = None,
+                            progress: ProgressCallback | None = None, *,
+                            camera: Camera = CAMERA, tuning: Tuning | None = None,
+                            shadows: bool = True, specular: bool = True,
+                            parallax: bool = True) -> list[NDArray[np.uint8]]:
+    """:func:`_generate` once per sample registration (``Tuning.registration``) in one render.
+
+    The registration only moves each view's image in the camera stage, so the
+    surface, its shadows and radiance are rendered once and exposed once per value
+    (``None`` = the tuning's own); each result is bit-identical to :func:`_generate`
+    with that registration in the tuning. The calibration sweeps it this way.
+    """
+    if not registrations:
+        raise ValueError("registrations must hold at least one value")
     t0 = time.perf_counter()
     dirs = bonn81().vectors
     vidx = np.arange(len(dirs)) if views is None else np.asarray(views)
@@ -111,10 +133,15 @@ def _generate(name: str, n: int, seed: int, views: NDArray[np.intp] | None = Non
     surf = MATERIALS[name].surface(n * camera.area_samples, seed, tuning)
     scene = Scene(surf, shadows=shadows, specular=specular)
     exposure = scene.surf.exposure
-    if scene.surf.registration > 0:  # independent offsets: their variances add
-        camera = replace(camera, registration=float(np.hypot(camera.registration,
-                                                             scene.surf.registration)))
-    out = np.empty((n, n, 3, len(vidx), len(lidx)), dtype=np.uint8)
+    cameras = []
+    for reg in registrations:
+        own = scene.surf.registration if reg is None else float(reg)
+        if own < 0:
+            raise ValueError(f"a registration must be >= 0 texels, got {reg}")
+        # independent offsets: their variances add
+        cameras.append(camera if own == 0 else
+                       replace(camera, registration=float(np.hypot(camera.registration, own))))
+    outs = [np.empty((n, n, 3, len(vidx), len(lidx)), dtype=np.uint8) for _ in cameras]
     nl = len(lidx)
     chunk = max(1, min(nl, 2_000_000 // (scene.n * scene.n)))
     shade_progress = scaled(progress, 0.0, 0.25)
@@ -125,19 +152,23 @@ def _generate(name: str, n: int, seed: int, views: NDArray[np.intp] | None = Non
     for j, vi in enumerate(vidx):
         report(render_progress, j / len(vidx), f"{name}: rendering view {j + 1}/{len(vidx)}")
         view = scene.view(dirs[vi], parallax)
-        offset = registration_offset(
-            camera, n, int(vi), np.random.default_rng([*key(seed, name, 3001), int(vi)]))
-        transfer = footprint_filter(camera, scene.n, dirs[vi], offset)
+        transfers = []
+        for cam in cameras:
+            offset = registration_offset(
+                cam, n, int(vi), np.random.default_rng([*key(seed, name, 3001), int(vi)]))
+            transfers.append(footprint_filter(cam, scene.n, dirs[vi], offset))
         for k0 in range(0, nl, chunk):
             batch = lidx[k0:k0 + chunk]
             rad = scene.radiance(view, batch, dirs[batch])
             for k, li in enumerate(batch):
-                rng = np.random.default_rng([*key(seed, name, 3000), int(vi), int(li)])
-                out[:, :, :, j, k0 + k] = expose(rad[..., k], transfer, camera, exposure, rng)
+                for out, cam, transfer in zip(outs, cameras, transfers, strict=True):
+                    rng = np.random.default_rng([*key(seed, name, 3000), int(vi), int(li)])
+                    out[:, :, :, j, k0 + k] = expose(rad[..., k], transfer, cam, exposure, rng)
     report(progress, 1.0, f"{name}: done")
-    log.info("generated %s at %d texels (seed %d, %d x %d directions) in %.1f s", name, n,
-             seed, len(vidx), len(lidx), time.perf_counter() - t0)
-    return out
+    log.info("generated %s at %d texels (seed %d, %d x %d directions, %d registrations) in "
+             "%.1f s", name, n, seed, len(vidx), len(lidx), len(cameras),
+             time.perf_counter() - t0)
+    return outs
 
 
 def _cache_path(name: str, size: int, seed: int, views: NDArray[np.intp] | None,
