@@ -344,7 +344,8 @@ def report(data: Path, out_md: Path, out_png: Path) -> None:
               "# and --size 128: indicators",
               "PYTHONPATH=. python benchmarks/realism.py explore --size 64 --materials "
               "corduroy --knob drape --values 0,0.015",
-              "flock /work/heavy.lock env PYTHONPATH=. python benchmarks/realism.py nsvd",
+              "flock /work/heavy.lock env PYTHONPATH=. python benchmarks/realism.py nsvd  "
+              "# full size; or --materials NAME",
               "PYTHONPATH=. python benchmarks/realism.py report",
               "PYTHONPATH=. python docs/make_contact_sheet.py", "```", ""]
     out_md.write_text("\n".join(lines))
@@ -384,6 +385,20 @@ def _explore_lines(data: Path) -> list[str]:
             "material). Registration costs far more at full size than at 64 texels "
             "(the detail it moves survives the camera's blur at 256), so the 64-texel "
             "indicator is biased for it.", "",
+            "The drape is biased the same way: the knobs chosen on 64-texel indicators (rows "
+            "'as first calibrated') left every material 1.4 to 4.9 dB below the paper at full "
+            "size, against 0.2 to 4 dB above it at 64 texels. They were re-chosen at full size "
+            "(2026-12-22): the change a knob makes was measured on a proxy, all 256 x 256 "
+            "texels but every third view and light (27 x 27 directions, direction ranks scaled "
+            "by 27 / 81, about a ninth of the cost; the 'proxy' rows), then each choice was "
+            "checked by the full-size run in the table above. The proxy's absolute PSNR is no "
+            "estimate (0.7 to 4 dB below the full size, depending on the material), but its "
+            "changes point the right way, and the full size's change was 1.1 to 2.2 times "
+            "the proxy's (satin drape 0.007 -> 0: 1.09, corduroy 0.03 -> 0.02: 1.13, pullover "
+            "0.023 -> 0: 1.65, leather 0.02 -> 0.012: 2.2), so each knob was set aiming "
+            "inside the 1.5 dB band for the whole range of factors. The wool needed its relief "
+            "lowered too (0.9, drape 0; the proxy rows show the drape alone was not enough).",
+            "",
             "| material | size | variant | ranks | N-SVD PSNR (dB) | paper (dB) | load |",
             "|---|---|---|---|---|---|---|", *rows]
 

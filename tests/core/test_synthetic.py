@@ -185,6 +185,16 @@ def test_the_generator_version_is_part_of_the_cache_key(cache_dir, monkeypatch):
     assert len(list(cache_dir.glob("*.npy"))) == 2
 
 
+def test_the_calibrated_tuning_is_part_of_the_cache_key(cache_dir, monkeypatch):
+    first = synthetic("satin_weave", size=8, views=0, lights=0)
+    mat = MATS["satin_weave"]
+    monkeypatch.setitem(MATS, "satin_weave", dataclasses.replace(
+        mat, tuning=dataclasses.replace(mat.tuning, drape=mat.tuning.drape + 0.01)))
+    second = synthetic("satin_weave", size=8, views=0, lights=0)
+    assert first.provenance["cache"] != second.provenance["cache"]
+    assert len(list(cache_dir.glob("*.npy"))) == 2
+
+
 # ----------------------------------------------------------------------------- realism
 
 def _shift(moved: np.ndarray, ref: np.ndarray, reach: int) -> tuple[int, int]:
@@ -348,12 +358,12 @@ def test_tt_ratio_counts_uint8_against_float16_bytes(rng):
 #: errors come from float64 Gram eigenvalues) and far less than undoing one calibration step
 #: moves them (see the test after this one).
 CALIBRATED = {
-    "knitted_wool": (0.1883, 0.02764, 0.03691, 132.9),
-    "corduroy": (0.2348, 0.02417, 0.04303, 143.0),
+    "knitted_wool": (0.1765, 0.02450, 0.02719, 148.1),
+    "corduroy": (0.2207, 0.01992, 0.03647, 223.4),
     "embossed_wallpaper": (0.1301, 0.02646, 0.02943, 112.4),
-    "ribbed_pullover": (0.1701, 0.03476, 0.04371, 175.9),
-    "glossy_leather": (0.1631, 0.03223, 0.10022, 88.14),
-    "satin_weave": (0.1804, 0.04049, 0.06622, 51.71),
+    "ribbed_pullover": (0.1461, 0.03093, 0.02801, 275.6),
+    "glossy_leather": (0.1463, 0.03134, 0.09793, 88.14),
+    "satin_weave": (0.1762, 0.03921, 0.06018, 57.87),
 }
 BAND = 0.03
 RATIO_BAND = 0.25
@@ -527,15 +537,17 @@ def test_drape_is_parallax_that_varies_across_the_sample():
 
 #: Each material's calibrated whole-tensor statistic at 32 texels, what view 0 cannot see:
 #: the view mode's best rank-8 relative error of the (x, y, c, v) sub-tensor under light 0
-#: (all 81 views), which the drape and the registration set (docs/REALISM.md). The band
-#: (+-4 %) holds far more than any rounding difference and far less than undoing either.
+#: (all 81 views), which the drape and the registration set where a material has them (the
+#: full-size calibration of 2026-12-22 removed the drape of the wool, the pullover and the
+#: satin, docs/REALISM.md). The band (+-4 %) holds far more than any rounding difference and
+#: far less than undoing either.
 CALIBRATED_VIEWS = {
-    "knitted_wool": 0.07329,
-    "corduroy": 0.06056,
+    "knitted_wool": 0.03333,
+    "corduroy": 0.04932,
     "embossed_wallpaper": 0.02536,
-    "ribbed_pullover": 0.04787,
-    "glossy_leather": 0.04253,
-    "satin_weave": 0.06675,
+    "ribbed_pullover": 0.02808,
+    "glossy_leather": 0.03584,
+    "satin_weave": 0.05393,
 }
 VIEW_BAND = 0.04
 
@@ -551,7 +563,7 @@ def test_view_mode_statistic_stays_in_the_calibrated_band(name):
     assert abs(got - CALIBRATED_VIEWS[name]) <= VIEW_BAND * CALIBRATED_VIEWS[name], (name, got)
 
 
-@pytest.mark.parametrize("name", ["corduroy", "embossed_wallpaper"])
+@pytest.mark.parametrize("name", ["corduroy", "embossed_wallpaper", "glossy_leather"])
 def test_the_view_band_catches_an_undone_drape_or_registration(name):
     flat = dataclasses.replace(MATS[name].tuning, drape=0.0, registration=0.0)
     got = _views_statistic(name, tuning=flat)

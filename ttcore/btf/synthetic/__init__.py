@@ -47,7 +47,8 @@ __all__ = ["CAMERA", "DEFAULT_MATERIAL", "GENERATOR_VERSION", "PAPER_NSVD", "Ana
 
 log = logging.getLogger(__name__)
 
-#: Bump when the rendered values change (invalidates cached materials).
+#: Bump when the renderer's code changes the rendered values (invalidates cached materials;
+#: a change of one material's calibrated tuning changes only its own cache key).
 GENERATOR_VERSION = 6
 
 #: The material the app and the CLI open when given nothing.
@@ -173,7 +174,10 @@ def _generate_registrations(name: str, n: int, seed: int,
 
 def _cache_path(name: str, size: int, seed: int, views: NDArray[np.intp] | None,
                 lights: NDArray[np.intp] | None) -> Path:
-    stem = f"synthetic-{name}-{size}-s{seed}-v{GENERATOR_VERSION}"
+    # the material's calibrated tuning is part of the key: recalibrating one material
+    # (docs/REALISM.md) never lets its old images be taken for the new ones
+    tuning = zlib.crc32(repr(MATERIALS[name].tuning).encode())
+    stem = f"synthetic-{name}-{size}-s{seed}-v{GENERATOR_VERSION}-t{tuning:08x}"
     if views is not None or lights is not None:
         sel = repr(([] if views is None else views.tolist(),
                     [] if lights is None else lights.tolist()))

@@ -289,16 +289,16 @@ class Material:
 
 
 MATERIALS: dict[str, Material] = {
-    "knitted_wool": Material(_knitted_wool, Tuning(grain=0.6, gloss=0.6, translucency=0.6,
-                                                   scatter=0.01, drape=0.015), "WOOL"),
-    "corduroy": Material(_corduroy, Tuning(translucency=0.5, scatter=0.008, drape=0.03),
+    "knitted_wool": Material(_knitted_wool, Tuning(relief=0.9, grain=0.6, gloss=0.6,
+                                                   translucency=0.6, scatter=0.01), "WOOL"),
+    "corduroy": Material(_corduroy, Tuning(translucency=0.5, scatter=0.008, drape=0.02),
                          "CORDUROY"),
     "embossed_wallpaper": Material(_embossed_wallpaper, Tuning(relief=0.5, grain=0.5,
                                                                registration=2.0), "WALLPAPER"),
-    "ribbed_pullover": Material(_ribbed_pullover, Tuning(translucency=0.5, scatter=0.008,
-                                                         drape=0.023), "PULLI"),
-    "glossy_leather": Material(_glossy_leather, Tuning(relief=0.7, gloss=0.5, drape=0.02),
+    "ribbed_pullover": Material(_ribbed_pullover, Tuning(translucency=0.5, scatter=0.008),
+                                "PULLI"),
+    "glossy_leather": Material(_glossy_leather, Tuning(relief=0.7, gloss=0.5, drape=0.012),
                                "IMPALLA"),
-    "satin_weave": Material(_satin_weave, Tuning(translucency=0.4, scatter=0.008, drape=0.007),
+    "satin_weave": Material(_satin_weave, Tuning(translucency=0.4, scatter=0.008),
                             "PROPOSTE"),
 }
