@@ -123,36 +123,53 @@ def test_parse_size():
 # ---- streamed decompositions equal the in-core ones -------------------------------------
 
 
-def _traced_peak(fn):
-    """``fn()`` and the peak bytes Python and numpy allocated while it ran (tracemalloc).
+_PEAK_SCRIPT = """
+import sys, tracemalloc
+import numpy as np
+from ttcore.btf import zarrstore
+from ttcore.scale import LocalEngine, tt_svd_store, tucker_store
+st = zarrstore.open_store(sys.argv[1])
+job = lambda: eval(sys.argv[2])
+job()  # warm: the store opened, zarr's codecs and event loop started
+peaks = []
+for _ in range(2):
+    tracemalloc.start()
+    job()
+    peaks.append(tracemalloc.get_traced_memory()[1])
+    tracemalloc.stop()
+print(min(peaks))
+"""
 
-    The smaller peak of two traced runs: the interpreter's own tables grow now and then
-    and stay grown (seen: the interned-string dict, which pathlib feeds with every chunk
-    key, resized to 1.9 MB inside the window after the earlier tests had filled it), so
-    such a step lands in one run at most, while what the job allocates recurs every run.
+
+def _job_peak(store: Path, job: str) -> int:
+    """The peak bytes Python and numpy allocate while ``job`` (an expression of ``st``) runs.
+
+    Measured with tracemalloc in a fresh interpreter: tracemalloc counts every thread's
+    allocations, and in the whole suite the earlier tests leave threads and caches behind
+    (the app's, zarr's, tqdm's) whose allocations landed inside the window (0.7 MB of a 0.44 MB
+    budget, on a fresh clone only), so only a process of its own measures the job alone.
+    The smaller peak of two traced runs: the interpreter's own tables grow now and then and
+    stay grown (seen: the interned-string dict, which pathlib feeds with every chunk key),
+    so such a step lands in one run at most, while what the job allocates recurs every run.
     """
-    import tracemalloc
+    import subprocess
 
-    fn()  # warm: the store opened, zarr's codecs and event loop started
-    peaks = []
-    for _ in range(2):
-        tracemalloc.start()
-        try:
-            out = fn()
-            peaks.append(tracemalloc.get_traced_memory()[1])
-        finally:
-            tracemalloc.stop()
-    return out, min(peaks)
+    root = str(Path(__file__).resolve().parents[2])
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([root, os.environ.get("PYTHONPATH", "")])}
+    done = subprocess.run([sys.executable, "-c", _PEAK_SCRIPT, str(store), job], env=env,
+                          capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr
+    return int(done.stdout.split()[-1])
 
 
 def test_streamed_tt_equals_in_core_at_a_quarter_budget(tmp_path, rng):
     a = _tt_tensor(rng)
     st = _store(tmp_path, a, tile=2)
     budget = st.nbytes // 4
-    tt, peak = _traced_peak(lambda: tt_svd_store(st, 0.01, memory=budget,
-                                                 engine=LocalEngine(1), dtype=np.float64))
-    assert peak <= budget  # never holds more than the budget (reading it whole would not fit:)
-    assert _traced_peak(lambda: st.to_btf())[1] > st.nbytes > budget
+    job = f"tt_svd_store(st, 0.01, memory={budget}, engine=LocalEngine(1), dtype=np.float64)"
+    assert _job_peak(st.path, job) <= budget  # never holds more than the budget
+    assert _job_peak(st.path, "st.to_btf()") > st.nbytes > budget  # reading it whole would not
+    tt = tt_svd_store(st, 0.01, memory=budget, engine=LocalEngine(1), dtype=np.float64)
     ref = ttcore.tt_svd(a.astype(np.float64), 0.01, dtype=np.float64)
     assert tt.ranks == ref.ranks == (4, 5, 4, 3)
     assert abs(tt.error - ref.error) <= 1e-6
@@ -172,9 +189,9 @@ def test_streamed_tt_replans_the_width_of_c_once_the_last_rank_is_known(tmp_path
     assert cap4 >= 3 and cap3 < 4  # planned for r_4 = cap4, C could not hold rank 4
     with warnings.catch_warnings():
         warnings.simplefilter("error", ttcore.ToleranceWarning)
-        tt, peak = _traced_peak(lambda: tt_svd_store(st, 0.01, memory=budget,
-                                                     engine=LocalEngine(1), dtype=np.float64))
-    assert peak <= budget
+        tt = tt_svd_store(st, 0.01, memory=budget, engine=LocalEngine(1), dtype=np.float64)
+    job = f"tt_svd_store(st, 0.01, memory={budget}, engine=LocalEngine(1), dtype=np.float64)"
+    assert _job_peak(st.path, job) <= budget
     assert tt.ranks == (4, 5, 4, 3) and not tt.rank_capped and tt.error <= 0.01
 
 
@@ -192,9 +209,9 @@ def test_streamed_tucker_equals_in_core_at_a_quarter_budget(tmp_path, rng):
     st = _store(tmp_path, a, tile=1)  # a stripe of tiles covers x or y whole: 1/16 of the data
     budget = st.nbytes // 4
     ranks = (4, 4, 3, 4, 4)
-    tk, peak = _traced_peak(lambda: tucker_store(st, ranks=ranks, iters=1, memory=budget,
-                                                 engine=LocalEngine(1)))
-    assert peak <= budget
+    job = f"tucker_store(st, ranks={ranks}, iters=1, memory={budget}, engine=LocalEngine(1))"
+    assert _job_peak(st.path, job) <= budget
+    tk = tucker_store(st, ranks=ranks, iters=1, memory=budget, engine=LocalEngine(1))
     ref = ttcore.tucker(a.astype(np.float64), ranks=ranks, iters=1)
     assert tk.ranks == ref.ranks == ranks
     assert abs(tk.error - ref.error) <= 1e-6
