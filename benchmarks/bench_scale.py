@@ -55,6 +55,7 @@ import resource
 import subprocess
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -535,6 +536,22 @@ def part_model(args: argparse.Namespace) -> dict[str, Any]:
             "fit_own_cores": own}
 
 
+def _per_engine(points: list[dict[str, Any]], key: str
+                ) -> Iterator[tuple[str, list[dict[str, Any]]]]:
+    """Each engine's points that carry ``key``, engine by engine in name order."""
+    for engine in sorted({p["engine"] for p in points if key in p}):
+        yield engine, [p for p in points if p.get("engine") == engine and key in p]
+
+
+def _can_fit(a: np.ndarray) -> bool:
+    """Whether least squares determines the model's 3 unknowns from the rows of ``a``."""
+    return len(a) >= 3 and int(np.linalg.matrix_rank(a)) >= 3
+
+
+def _not_fitted(pts: list[dict[str, Any]], varying: str) -> dict[str, Any]:
+    return {"fitted": False, "points": len(pts), "why": f"needs 3 points varying {varying}"}
+
+
 def fit_model(points: list[dict[str, Any]], values: float, cores: int) -> dict[str, Any]:
     """Least squares ``T = t0 + (t_chunk chunks + t_value values) / min(workers, cores)``
     per engine, with every point's prediction and relative residual.
@@ -546,14 +563,12 @@ def fit_model(points: list[dict[str, Any]], values: float, cores: int) -> dict[s
     vary both the chunk count and the workers, is reported as not fitted.
     """
     fit: dict[str, Any] = {}
-    for engine in sorted({p["engine"] for p in points if "seconds" in p}):
-        pts = [p for p in points if p.get("engine") == engine and "seconds" in p]
+    for engine, pts in _per_engine(points, "seconds"):
         a = np.array([[1.0, p["chunks"] / min(p["workers"], cores),
                        values / min(p["workers"], cores)] for p in pts])
         y = np.array([p["seconds"] for p in pts])
-        if len(pts) < 3 or np.linalg.matrix_rank(a) < 3:
-            fit[engine] = {"fitted": False, "points": len(pts),
-                           "why": "needs 3 points varying both chunks and workers"}
+        if not _can_fit(a):
+            fit[engine] = _not_fitted(pts, "both chunks and workers")
             continue
         coef, *_ = np.linalg.lstsq(a, y, rcond=None)
         pred = a @ coef
@@ -582,13 +597,11 @@ def fit_own_cores(points: list[dict[str, Any]], values: float, cores: int) -> di
     and waiting for a straggler added).
     """
     fit: dict[str, Any] = {}
-    for engine in sorted({p["engine"] for p in points if "work_cpu_s" in p}):
-        pts = [p for p in points if p.get("engine") == engine and "work_cpu_s" in p]
+    for engine, pts in _per_engine(points, "work_cpu_s"):
         a = np.array([[values, p["chunks"], p["tasks"]] for p in pts], dtype=float)
         y = np.array([p["work_cpu_s"] for p in pts])
-        if len(pts) < 3 or np.linalg.matrix_rank(a) < 3:
-            fit[engine] = {"fitted": False, "points": len(pts),
-                           "why": "needs 3 points varying the chunks and the tasks"}
+        if not _can_fit(a):
+            fit[engine] = _not_fitted(pts, "the chunks and the tasks")
             continue
         coef, *_ = np.linalg.lstsq(a, y, rcond=None)
         rel = (a @ coef - y) / y
