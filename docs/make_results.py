@@ -31,17 +31,92 @@ matplotlib.use("Agg")
 
 from ttbtf_app.charts import write_sweep_charts  # noqa: E402
 from ttcore.bench import table1 as t1  # noqa: E402
+from ttcore.btf.synthetic import analogue  # noqa: E402
 
-#: The seed paper's Table 1 (UBO2003, 256 x 256 x 3 x 81 x 81): T_R speed-up of TT(1) and
-#: TT(2) over N-SVD, TT(1) size / N-SVD size, TT(2) PSNR gain (computed from its rows).
-PAPER = {
-    "Corduroy": (6.8820 / 0.1195, 6.8820 / 0.2519, 15.4 / 47.6, 29.7186 - 27.6246),
-    "Impalla": (2.0003 / 0.0580, 2.0003 / 0.1282, 1.0 / 14.0, 28.9794 - 23.4342),
-    "Proposte": (4.9417 / 0.1097, 4.9417 / 0.2092, 5.1 / 44.6, 30.9604 - 26.3326),
-    "Pulli": (9.2653 / 0.1662, 9.2653 / 1.1698, 15.0 / 86.5, 31.8687 - 27.2433),
-    "Wallpaper": (2.4571 / 0.0542, 2.4571 / 0.1092, 1.1 / 16.7, 32.2044 - 28.0912),
-    "Wool": (2.7699 / 0.1218, 2.7699 / 0.1362, 14.9 / 21.8, 28.3385 - 27.6590),
+#: The seed paper's Table 1 (UBO2003, 256 x 256 x 3 x 81 x 81), per material and row:
+#: (space in MB, T_R in ms, PSNR in dB) of N-SVD, TT(1), TT(2), as printed.
+PAPER_ROWS: dict[str, tuple[tuple[float, float, float], ...]] = {
+    "CORDUROY": ((47.6, 6.8820, 27.6246), (15.4, 0.1195, 27.7397), (49.0, 0.2519, 29.7186)),
+    "IMPALLA": ((14.0, 2.0003, 23.4342), (1.0, 0.0580, 23.6490), (14.6, 0.1282, 28.9794)),
+    "PROPOSTE": ((44.6, 4.9417, 26.3326), (5.1, 0.1097, 26.5019), (43.4, 0.2092, 30.9604)),
+    "PULLI": ((86.5, 9.2653, 27.2433), (15.0, 0.1662, 27.4470), (85.9, 1.1698, 31.8687)),
+    "WALLPAPER": ((16.7, 2.4571, 28.0912), (1.1, 0.0542, 28.2279), (17.2, 0.1092, 32.2044)),
+    "WOOL": ((21.8, 2.7699, 27.6590), (14.9, 0.1218, 27.7264), (21.7, 0.1362, 28.3385)),
 }
+#: Derived per material: T_R speed-up of TT(1) and TT(2) over N-SVD, TT(1) size / N-SVD
+#: size, TT(2) PSNR gain.
+PAPER = {name: (n[1] / a[1], n[1] / b[1], a[0] / n[0], b[2] - n[2])
+         for name, (n, a, b) in PAPER_ROWS.items()}
+
+
+def _analogue(material: str) -> str | None:
+    """The UBO2003 material a built-in stand-in is calibrated against (None: not built in)."""
+    try:
+        return analogue(material).name
+    except ValueError:
+        return None
+
+
+def beside_paper(results: list[dict[str, Any]]) -> list[str]:
+    """Each stand-in's rows beside its UBO2003 analogue's rows of the paper, as Markdown.
+
+    Empty when no material of the run has an analogue (a run on a user's BTF).
+    """
+    lines = []
+    for res in results:
+        name = _analogue(res["material"])
+        if name is None or name not in PAPER_ROWS:
+            continue
+        n, a, b = (res["rows"][k] for k in range(3))
+        pn, pa, pb = PAPER_ROWS[name]
+        v1, v2 = res["vs_tucker"][0], res["vs_tucker"][1]
+        lines.append(
+            f"| {res['material']} | {name} | {n['space_mb']:.1f} / {pn[0]:.1f} | "
+            f"{n['psnr']:.2f} / {pn[2]:.2f} | {a['space_mb']:.2f} / {pa[0]:.1f} | "
+            f"{v1['size_ratio']:.3f} / {pa[0] / pn[0]:.3f} | {b['psnr']:.2f} / {pb[2]:.2f} | "
+            f"{v2['psnr_gain_db']:+.2f} / {pb[2] - pn[2]:+.2f} | "
+            f"{v1['t_random_speedup']:.0f}x / {pn[1] / pa[1]:.0f}x | "
+            f"{v2['t_random_speedup']:.1f}x / {pn[1] / pb[1]:.1f}x |")
+    if not lines:
+        return []
+    return [
+        "### Beside the paper, material by material",
+        "",
+        "Each stand-in against the row of the UBO2003 material it is calibrated against "
+        "(docs/REALISM.md), as **ours / the paper's**. The paper's sizes, PSNRs and T_R are "
+        "its Table 1 as printed (MATLAB on the authors' machine, so compare T_R as ratios only).",
+        "",
+        "| Stand-in | Analogue | N-SVD MB | N-SVD PSNR | TT(1) MB | TT(1) / N-SVD size | "
+        "TT(2) PSNR | TT(2) gain (dB) | TT(1) T_R speed-up | TT(2) T_R speed-up |",
+        "|" + "---|" * 10,
+        *lines,
+        "",
+    ]
+
+
+def _nsvd_rule(results: list[dict[str, Any]]) -> str:
+    """The Method section's N-SVD bullet: how the run chose the N-SVD ranks."""
+    ch = [r["choice"] for r in results]
+    paper = all(c.get("rule") == "given" and _analogue(r["material"]) in PAPER_ROWS
+                and list(c.get("ranks", [])) == list(analogue(r["material"]).ranks)
+                for r, c in zip(results, ch, strict=True))
+    head = ("- **N-SVD**: Tucker, HOSVD initialisation + 3 HOOI iterations, ranks of the "
+            "paper's shape (R, R, 3, r, r)")
+    if paper:
+        return (head + ": for each stand-in, the paper's own N-SVD ranks for its UBO2003 "
+                "analogue (`--tucker-ranks paper`; the table below names the analogue), so "
+                "the N-SVD row is the paper's rule and its PSNR sits beside the paper's.")
+    if all(c.get("rule") == "given" for c in ch):
+        return head + ": the ranks given on the command line (`--tucker-ranks`)."
+    rule_psnr = [r["material"] for r, c in zip(results, ch, strict=True) if c["rule"] == "psnr"]
+    return (head + " with R / X = r / 81. Rule for R: the paper-shaped "
+            f"ranks for {ch[0].get('psnr_target')} dB when that Tucker compresses at least "
+            f"{ch[0].get('min_ratio')}:1 against the 8-bit data, else the largest paper-shaped "
+            f"ranks within {ch[0].get('fallback_ratio')}:1 (about the paper's rows, which "
+            "compress 15:1 to 92:1). The paper's own rows are all about 23-28 dB at those "
+            f"ratios. Here the 30 dB rule applied to: {', '.join(rule_psnr) or 'none'}; the "
+            "ratio rule to the others (the second table says what ratio 30 dB would have "
+            "needed).")
 
 
 def _range(vals: list[float], spec: str) -> str:
@@ -183,6 +258,34 @@ def _ratios(obj: dict[str, Any]) -> str:
     return ", ".join(f"{k:g}:1" for k in ks) or "no ratios"
 
 
+def _sweeps_text(obj: dict[str, Any], sw: dict[str, Any]) -> list[str]:
+    """The Sweeps section's text above the charts: where the sweeps come from, how made."""
+    return [
+        ("" if sw is obj else
+         f"> **The sweeps come from a second command at the same size**, `{sw['command']}`, "
+         "which took the table rows above from the first run's `table1.json` instead of "
+         f"measuring them again (its output: `{sw.get('where', 'its directory')}/`). It ran "
+         f"at load average {sw['machine'].get('load_average')} at the end.\n"
+         if list(sw["shape"]) == list(obj["shape"]) else
+         f"> **The sweeps are at {_shape(sw['shape'])}**, not the table's size: each "
+         "Tucker point is a full HOSVD + 3 HOOI, which at full size on this shared machine "
+         "would have taken hours more per material. Produced by "
+         f"`{sw['command']}` (its table, notes and raw sweep numbers: "
+         f"`{sw.get('where', 'its directory')}/`); the outlined markers are that run's own "
+         "Table-1 rows.\n"),
+        "One TT-SVD at a tight tolerance per material, rounded to each tolerance of the "
+        "sweep by a chain of roundings, tightest first, each from the previous one (so a "
+        "point's T_D is that TT-SVD plus the roundings up to it: it grows slightly as the "
+        "tolerance loosens, unlike a fresh TT-SVD per point, which would get faster); Tucker "
+        f"ranks of the paper's shape for {_ratios(sw)}, each a full HOSVD + 3 HOOI; PCA "
+        "points are prefixes of one SVD (T_D: that SVD's time). Large "
+        "outlined markers (not joined to the lines) mark the three Table-1 rows. Raw numbers: "
+        f"`{sw.get('where', 'results')}/sweep_<material>.csv`; the whole run: "
+        "`results/table1.json`, `results/table1.csv`.",
+        "",
+    ]
+
+
 def render(obj: dict[str, Any], charts: list[str], sweeps: dict[str, Any] | None = None
            ) -> str:
     """RESULTS.md from the command's JSON output and the chart file names.
@@ -195,13 +298,11 @@ def render(obj: dict[str, Any], charts: list[str], sweeps: dict[str, Any] | None
     m = obj["machine"]
     x = shape[0]
     full = x >= 256
-    ch = [r["choice"] for r in results]
-    rule_psnr = [r["material"] for r, c in zip(results, ch, strict=True) if c["rule"] == "psnr"]
     retimed = remeasured(obj, sw)
     speed = [f"{r['material']} {r['vs_tucker'][0]['t_random_speedup']:.1f}x (TT(1)) / "
              f"{r['vs_tucker'][1]['t_random_speedup']:.1f}x (TT(2))" for r in results]
     lines = [
-        "# Results: the seed paper's Table 1 on the synthetic materials",
+        "# Results: the seed paper's Table 1 on the calibrated synthetic materials",
         "",
         ("" if full else
          f"> **Reduced size.** These numbers are for {shape[0]} x {shape[1]} texels and "
@@ -230,14 +331,7 @@ def render(obj: dict[str, Any], charts: list[str], sweeps: dict[str, Any] | None
         "",
         "## Method",
         "",
-        "- **N-SVD**: Tucker, HOSVD initialisation + 3 HOOI iterations, ranks of the "
-        "paper's shape (R, R, 3, r, r) with R / X = r / 81. Rule for R: the paper-shaped "
-        f"ranks for {ch[0].get('psnr_target')} dB when that Tucker compresses at least "
-        f"{ch[0].get('min_ratio')}:1 against the 8-bit data, else the largest paper-shaped "
-        f"ranks within {ch[0].get('fallback_ratio')}:1 (about the paper's rows, which "
-        "compress 15:1 to 92:1). The paper's own rows are all about 23-28 dB at those ratios. "
-        f"Here the 30 dB rule applied to: {', '.join(rule_psnr) or 'none'}; the ratio rule "
-        "to the others (the second table says what ratio 30 dB would have needed).",
+        _nsvd_rule(results),
         "- **TT(1)**: the smallest TT whose PSNR is at least the N-SVD's; **TT(2)**: the "
         "best-PSNR TT no larger than the N-SVD (`ttcore.codec.match_tucker`: one TT-SVD at a "
         "tolerance tight enough to exceed the N-SVD size, then bisection on the rounding "
@@ -267,32 +361,15 @@ def render(obj: dict[str, Any], charts: list[str], sweeps: dict[str, Any] | None
         "",
         *claims(results, retimed=bool(retimed)),
         "",
+        *beside_paper(results),
         *retimed,
         "## Sweeps",
         "",
-        ("" if sw is obj else
-         f"> **The sweeps come from a second command at the same size**, `{sw['command']}`, "
-         "which took the table rows above from the first run's `table1.json` instead of "
-         f"measuring them again (its output: `{sw.get('where', 'its directory')}/`). It ran "
-         f"on a quieter machine (load average {sw['machine'].get('load_average')} at the end) "
-         "and with the streamed Tucker of `ttcore` as it is now, so its N-SVD 1:25 point, "
-         "the table's N-SVD ranks, shows the current Tucker T_D.\n"
-         if list(sw["shape"]) == list(obj["shape"]) else
-         f"> **The sweeps are at {_shape(sw['shape'])}**, not the table's size: each "
-         "Tucker point is a full HOSVD + 3 HOOI, which at full size on this shared machine "
-         "would have taken hours more per material. Produced by "
-         f"`{sw['command']}` (its table, notes and raw sweep numbers: "
-         f"`{sw.get('where', 'its directory')}/`); the outlined markers are that run's own "
-         "Table-1 rows.\n"),
-        "One TT-SVD at a tight tolerance per material, rounded to each tolerance of the "
-        "sweep by a chain of roundings, tightest first, each from the previous one (so a "
-        "point's T_D is that TT-SVD plus the roundings up to it: it grows slightly as the "
-        "tolerance loosens, unlike a fresh TT-SVD per point, which would get faster); Tucker "
-        f"ranks of the paper's shape for {_ratios(sw)}, each a full HOSVD + 3 HOOI. Large "
-        "outlined markers (not joined to the lines) mark the three Table-1 rows. Raw numbers: "
-        f"`{sw.get('where', 'results')}/sweep_<material>.csv`; the whole run: "
-        "`results/table1.json`, `results/table1.csv`.",
-        "",
+        *(_sweeps_text(obj, sw) if any(sw["sweeps"].values()) else [
+            "No sweeps in this run (`--no-sweep`): the table's rows only. Run "
+            "`ttbtf bench table1 --rows-from results/table1.json` for the sweeps and charts "
+            "(the rows are reused, not measured again).",
+            ""]),
     ]
     for name, path in charts:
         lines += [f"### {name}", "", f"![{name}: PSNR against size, T_R and T_D]({path}) "
@@ -373,6 +450,8 @@ def main() -> None:
     charts = []
     for res in sw["results"]:
         name = res["material"]
+        if not sw["sweeps"].get(name):
+            continue
         stem = args.results / f"sweep_{name}"
         write_sweep_charts(stem, sw["sweeps"].get(name, []), res["rows"],
                            title=f"{name} {_shape(res['shape'])}")
