@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 import ttcore.format
+import ttcore.methods
 
 ROOT = Path(__file__).resolve().parents[2]
 #: 8 x 8 texels, 9 views x 9 lights of the built-in material: the whole file stays quick
@@ -269,6 +270,20 @@ def test_bench_table1_rows_from_an_earlier_run(work):
 def test_bench_table1_rejects_a_bad_sweep():
     failed(ttbtf("bench", "table1", *TINY, "--sweep-eps", "0.1,2"), 2, "--sweep-eps")
     failed(ttbtf("bench", "table1", *TINY, "--sweep-ratios", "25,0.5"), 2, "--sweep-ratios")
+    swept = [m.name for m in ttcore.methods.all_methods() if m.sweep is not None]
+    r = ttbtf("bench", "table1", *TINY, "--sweep-methods", f"{swept[0]},nonesuch")
+    failed(r, 2, "'nonesuch' is not a method with a sweep")
+    assert all(name in r.stderr for name in swept)        # the message lists the valid names
+    failed(ttbtf("bench", "table1", *TINY, "--sweep-methods", ","), 2, "no method named")
+
+
+def test_bench_table1_sweeps_only_the_methods_asked(work):
+    swept = [m.name for m in ttcore.methods.all_methods() if m.sweep is not None]
+    assert len(swept) >= 2
+    obj = ok_json("bench", "table1", *TINY, "--materials", "ribbed_pullover", "--no-charts",
+                  "--sweep-methods", swept[0], "--sweep-eps", "0.1,0.2", "--sweep-ratios", "50")
+    pts = obj["sweeps"]["ribbed_pullover"]
+    assert pts and {p["method"] for p in pts} == {swept[0]}
 
 
 def test_synth_lists_and_writes(work):

@@ -148,6 +148,7 @@ def bench_table1(args: argparse.Namespace) -> dict[str, Any]:
               else [float(k) for k in args.sweep_ratios.split(",") if k.strip()])
     if ratios is not None and not all(k > 1 for k in ratios):
         raise UsageError(f"--sweep-ratios values must exceed 1, got {args.sweep_ratios!r}")
+    only = _sweep_methods(args.sweep_methods)
     command = "ttbtf " + " ".join(sys.argv[1:] if args.argv is None else args.argv)
     paper = args.tucker_ranks == "paper"
     ranks = (None if args.tucker_ranks is None or paper
@@ -178,7 +179,8 @@ def bench_table1(args: argparse.Namespace) -> dict[str, Any]:
                 _keep(keep, res, kept)
             results.append(res)
             if args.sweep:
-                sweeps[btf.name] = t1.sweep(btf, eps, ratios, progress=scaled(sub, 0.6, 1.0))
+                sweeps[btf.name] = t1.sweep(btf, eps, ratios, progress=scaled(sub, 0.6, 1.0),
+                                            only=only)
             log.info("table1 %s done in %.1f s", btf.name, res["seconds"])
             if out is not None:         # a long run keeps what it has measured so far
                 (out / "table1.partial.json").write_text(json.dumps(jsonable(
@@ -291,6 +293,23 @@ def _earlier_rows(path: str) -> dict[str, dict[str, Any]]:
         raise UsageError(f"--rows-from {path}: not the table1.json of a 'ttbtf bench table1' "
                          f"run ({exc.__class__.__name__}: {exc})") from None
     return found
+
+
+def _swept_names() -> list[str]:
+    return [m.name for m in ttcore.methods.all_methods() if m.sweep is not None]
+
+
+def _sweep_methods(spec: str | None) -> list[str] | None:
+    """``--sweep-methods`` as method names (None: all), each checked before any work."""
+    if spec is None:
+        return None
+    names = [n.strip() for n in spec.split(",") if n.strip()]
+    valid = _swept_names()
+    bad = [n for n in names if n not in valid]
+    if not names or bad:
+        what = f"{bad[0]!r} is not a method with a sweep" if bad else "no method named"
+        raise UsageError(f"--sweep-methods: {what}; choose from {', '.join(valid)}")
+    return names
 
 
 def _table1_text(obj: dict[str, Any]) -> str:
@@ -422,6 +441,8 @@ def add_bench(sub: Any, common: argparse.ArgumentParser) -> None:
                    "measuring them again; sweeps and charts still run")
     t.add_argument("--no-sweep", dest="sweep", action="store_false",
                    help=f"only the table, no {shorts(lambda m: m.sweep is not None)} sweeps")
+    t.add_argument("--sweep-methods", metavar="M,M", help="sweep only these methods (default: "
+                   f"all with a sweep: {', '.join(_swept_names())})")
     t.add_argument("--no-charts", dest="charts", action="store_false",
                    help="no PNG/SVG charts (CSV and JSON still written)")
     for axis, flag, metavar in (("tolerance", "--sweep-eps", "E,E"),

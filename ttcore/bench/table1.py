@@ -217,12 +217,20 @@ def table1(btf: BTF, ranks: Sequence[int] | None = None,
 
 
 def sweep(btf: BTF, eps: Sequence[float] | None = None, ratios: Sequence[float] | None = None,
-          progress: ProgressCallback | None = None) -> list[dict[str, Any]]:
+          progress: ProgressCallback | None = None, *,
+          only: Sequence[str] | None = None) -> list[dict[str, Any]]:
     """Speed/accuracy curves: every method's sweep (``Method.sweep``) as :func:`row` dicts.
 
     A method sweeping tolerances takes ``eps``, one sweeping compression ratios takes
     ``ratios`` (``None``: the method's own default points); every point is stored at
     float16 and measured exactly against ``btf`` (:func:`ttcore.codec.wrap`).
+    ``only``: the names of the methods to sweep (``None``: every method with a sweep).
+
+    Raises
+    ------
+    ValueError
+        If ``only`` names an unknown method or one without a sweep (the message lists
+        the methods that have one).
 
     Returns
     -------
@@ -232,6 +240,8 @@ def sweep(btf: BTF, eps: Sequence[float] | None = None, ratios: Sequence[float] 
     """
     out: list[dict[str, Any]] = []
     swept = [m for m in methods.all_methods() if m.sweep is not None]
+    if only is not None:
+        swept = [_sweepable(name, swept) for name in dict.fromkeys(only)]
     order = codec.order_names(codec.DEFAULT_ORDER)
     data = np.asarray(btf.data)  # decoded once for all sweeps when lazy
     for i, m in enumerate(swept):
@@ -249,6 +259,15 @@ def sweep(btf: BTF, eps: Sequence[float] | None = None, ratios: Sequence[float] 
     out.sort(key=lambda r: (rank.get(r["method"], len(rank)), r["nbytes"]))
     report(progress, 1.0, f"sweeps of {btf.name} done")
     return out
+
+
+def _sweepable(name: str, swept: Sequence[methods.Method]) -> methods.Method:
+    """The method ``name`` if it is among ``swept``; else a ValueError naming those."""
+    m = methods.get(name)
+    if m not in swept:
+        raise ValueError(f"the method {name!r} has no sweep; the methods with one are "
+                         f"{', '.join(repr(s.name) for s in swept)}")
+    return m
 
 
 def machine() -> dict[str, Any]:
