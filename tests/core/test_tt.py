@@ -15,6 +15,7 @@ import ttcore
 from ttcore import Cancelled, TensorTrain, tt_svd
 from ttcore.decompositions.tt import svd as ttmod
 from ttcore.linalg import operands
+from ttcore.linalg import eig
 from ttcore.linalg import truncation as trunc
 
 SETTINGS = settings(max_examples=25, deadline=None,
@@ -92,14 +93,14 @@ def test_each_factorisation_path_keeps_the_bound(rng, eps, method):
 
 @pytest.mark.parametrize("eps", [0.02, 0.2])
 @pytest.mark.parametrize("path,knobs", [
-    ("gram32r", {"_PARTIAL_EIGH_MIN": 16, "_PARTIAL_K_MIN": 2}),
+    ("gram32r", {"PARTIAL_EIGH_MIN": 16, "PARTIAL_K_MIN": 2}),
     ("rand", {"_GRAM_MAX": 12}),
 ])
 def test_fast_paths_agree_with_dense_reference(rng, monkeypatch, eps, path, knobs):
     a = smooth_tensor(rng, (9, 10, 11, 8)).astype(np.float32)
     ref = tt_svd(a, eps)
     for knob, value in knobs.items():
-        monkeypatch.setattr(trunc, knob, value)
+        monkeypatch.setattr(eig if knob.startswith("PARTIAL") else trunc, knob, value)
     fast = tt_svd(a, eps)
     assert any(m.startswith(path) for m in fast.methods)
     true = rel_err(a, fast.full())
@@ -120,15 +121,15 @@ def test_randomized_path_with_rank_cap_reports_exact_error(rng, monkeypatch):
 
 
 def test_partial_eigensolver_falls_back_to_full(rng, monkeypatch):
-    monkeypatch.setattr(trunc, "_PARTIAL_EIGH_MIN", 16)
-    monkeypatch.setattr(trunc, "_PARTIAL_K_MIN", 8)
+    monkeypatch.setattr(eig, "PARTIAL_EIGH_MIN", 16)
+    monkeypatch.setattr(eig, "PARTIAL_K_MIN", 8)
     q = np.linalg.qr(rng.standard_normal((300, 300)))[0]
     gram = ((q * 0.9 ** np.arange(300)) @ q.T).astype(np.float32)  # decaying spectrum
     norm2 = float(np.trace(gram.astype(np.float64)))
     # a budget only reached near full rank: the subspace would need > half the size
-    lam, vec, partial = trunc._eigh_desc(gram.copy(), norm2, 1e-6 * norm2, None)
+    lam, vec, partial = eig.eigh_desc(gram.copy(), norm2, 1e-6 * norm2, None)
     assert not partial and vec.shape == (300, 300)
-    lam2, vec2, partial2 = trunc._eigh_desc(gram.copy(), norm2, 0.01 * norm2, None)
+    lam2, vec2, partial2 = eig.eigh_desc(gram.copy(), norm2, 0.01 * norm2, None)
     assert partial2 and vec2.shape[1] < 150
     np.testing.assert_allclose(lam2[:10], lam[:10], rtol=1e-3)
     assert np.all(lam2 <= lam[:lam2.size] * (1 + 1e-4))  # Ritz values never overshoot
@@ -614,14 +615,14 @@ def test_right_sweep_keeps_the_bound_and_matches_the_left_one(rng, eps):
 
 @pytest.mark.parametrize("eps", [0.02, 0.2])
 @pytest.mark.parametrize("path,knobs", [
-    ("gram32r", {"_PARTIAL_EIGH_MIN": 16, "_PARTIAL_K_MIN": 2}),
+    ("gram32r", {"PARTIAL_EIGH_MIN": 16, "PARTIAL_K_MIN": 2}),
     ("rand", {"_GRAM_MAX": 8}),
 ])
 def test_right_sweep_fast_paths_agree_with_dense_reference(rng, monkeypatch, eps, path, knobs):
     a = smooth_tensor(rng, (6, 7, 9, 10)).astype(np.float32)
     ref = tt_svd(a.astype(np.float64), eps, sweep="right", dtype=np.float64)
     for knob, value in knobs.items():
-        monkeypatch.setattr(trunc, knob, value)
+        monkeypatch.setattr(eig if knob.startswith("PARTIAL") else trunc, knob, value)
     fast = tt_svd(a, eps, sweep="right")
     assert any(m.startswith(path) for m in fast.methods)
     true = rel_err(a, fast.full())
@@ -636,7 +637,7 @@ def test_right_sweep_falls_back_to_an_exact_svd_when_lapack_fails(rng, monkeypat
     def broken(*args, **kwargs):
         raise np.linalg.LinAlgError("eigh did not converge (simulated)")
 
-    monkeypatch.setattr(trunc, "_eigh_desc", broken)
+    monkeypatch.setattr(trunc, "eigh_desc", broken)
     tt = tt_svd(a, 0.05, sweep="right")
     assert all(m.endswith("-fallback") for m in tt.methods)
     true = rel_err(a, tt.full())

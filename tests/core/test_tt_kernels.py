@@ -119,7 +119,7 @@ def test_sampled_sweep_starts_at_the_end_that_compresses(end, want):
 
 
 def test_a_rank_near_half_the_gram_goes_to_the_full_eigh_after_one_subspace(monkeypatch):
-    from ttcore.linalg import truncation as trunc
+    from ttcore.linalg import eig
 
     s = 1100  # above the size where the randomized partial eigensolver is tried
     rng = np.random.default_rng(0)
@@ -129,16 +129,16 @@ def test_a_rank_near_half_the_gram_goes_to_the_full_eigh_after_one_subspace(monk
     norm2 = float(lam.sum())
     allowance = float(lam[500:].sum())  # needs about 500 of 1100 eigenvectors
     calls = []
-    real = trunc._subspace_eigh
-    monkeypatch.setattr(trunc, "_subspace_eigh",
+    real = eig.subspace_eigh
+    monkeypatch.setattr(eig, "subspace_eigh",
                         lambda g, k, iters=2: calls.append(k) or real(g, k, iters))
-    got, vec, partial = trunc._eigh_desc(gram.copy(), norm2, allowance, None)
-    assert calls == [max(trunc._PARTIAL_K_MIN, s // 8)] and not partial
+    got, vec, partial = eig.eigh_desc(gram.copy(), norm2, allowance, None)
+    assert calls == [max(eig.PARTIAL_K_MIN, s // 8)] and not partial
     np.testing.assert_allclose(got, lam, rtol=1e-3, atol=1e-5)
 
 
 def test_a_subspace_too_small_is_followed_by_one_sized_to_the_rank_not_doubled(monkeypatch):
-    from ttcore.linalg import truncation as trunc
+    from ttcore.linalg import eig
 
     s = 1200
     rng = np.random.default_rng(1)
@@ -149,24 +149,24 @@ def test_a_subspace_too_small_is_followed_by_one_sized_to_the_rank_not_doubled(m
     rank = 170  # above 0.8 of the first subspace (150), well below twice it
     allowance = float(lam[rank:].sum()) * 1.001
     calls = []
-    real = trunc._subspace_eigh
-    monkeypatch.setattr(trunc, "_subspace_eigh",
+    real = eig.subspace_eigh
+    monkeypatch.setattr(eig, "subspace_eigh",
                         lambda g, k, iters=2: calls.append(k) or real(g, k, iters))
-    got, vec, partial = trunc._eigh_desc(gram.copy(), norm2, allowance, None)
+    got, vec, partial = eig.eigh_desc(gram.copy(), norm2, allowance, None)
     assert partial and calls[0] == s // 8 and len(calls) == 2
     assert rank / 0.8 <= calls[1] < 2 * calls[0]
-    assert trunc._select_rank(got, norm2, allowance, None)[0] == rank
+    assert eig.select_rank(got, norm2, allowance, None)[0] == rank
 
 
 def test_subspace_eigh_returns_float64_ritz_pairs_of_the_gram():
-    from ttcore.linalg import truncation as trunc
+    from ttcore.linalg import eig
 
     rng = np.random.default_rng(1)
     s = 300
     q, _ = np.linalg.qr(rng.standard_normal((s, s)))
     lam = 0.9 ** np.arange(s)
     gram = ((q * lam) @ q.T).astype(np.float32)
-    got, vec = trunc._subspace_eigh(gram, 40)
+    got, vec = eig.subspace_eigh(gram, 40)
     assert vec.dtype == np.float64 and got.shape == (40,)
     np.testing.assert_allclose(vec.T @ vec, np.eye(40), atol=1e-10)
     assert (got <= lam[:40] * (1 + 1e-5) + 1e-6).all()  # Ritz values never exceed
@@ -182,7 +182,7 @@ def _tail_energy(gram: np.ndarray, vec: np.ndarray) -> float:
 def test_refine_sharpens_float32_eigenvectors_on_the_float64_gram():
     # perturbed eigenvectors (as a float32 eigh gives) leak energy into the tail; one power
     # step and a float64 Rayleigh-Ritz bring the rank-20 tail back to the exact one
-    from ttcore.linalg import truncation as trunc
+    from ttcore.linalg import eig
 
     rng = np.random.default_rng(3)
     s, r = 200, 20
@@ -193,13 +193,13 @@ def test_refine_sharpens_float32_eigenvectors_on_the_float64_gram():
     norm2, allowance = float(lam.sum()), float(lam[r:].sum()) * 1.0001
     exact = float(lam[r:].sum())
     assert _tail_energy(gram64, rough[:, :r]) > exact * (1 + 1e-3)  # the input is rough
-    got, vec, partial = trunc._refine(gram64, (lam.copy(), rough, False), norm2, allowance,
+    got, vec, partial = eig.refine(gram64, (lam.copy(), rough, False), norm2, allowance,
                                       None)
     assert vec.dtype == np.float64 and vec.shape[1] < s // 2 and not partial
     assert _tail_energy(gram64, vec[:, :r]) <= exact * (1 + 1e-6)
     assert (got <= lam[:got.size] * (1 + 1e-9)).all()  # Ritz values never exceed
     same = (lam, rough, False)
-    assert trunc._refine(None, same, norm2, allowance, None) is same
+    assert eig.refine(None, same, norm2, allowance, None) is same
 
 
 def test_float32_steps_reach_the_exact_error_at_their_ranks(monkeypatch):
@@ -207,9 +207,10 @@ def test_float32_steps_reach_the_exact_error_at_their_ranks(monkeypatch):
     # and refined on the float64 Gram: the error at the ranks chosen is the exact float64
     # truncations' to 1e-6 relative (unrefined: 3e-4 above it here)
     from ttcore import tt_svd
+    from ttcore.linalg import eig
     from ttcore.linalg import truncation as trunc
 
-    real = trunc._eigh_desc
+    real = eig.eigh_desc
 
     def rough(gram, *args, **kwargs):
         lam, vec, partial = real(gram, *args, **kwargs)
@@ -218,7 +219,7 @@ def test_float32_steps_reach_the_exact_error_at_their_ranks(monkeypatch):
             vec = np.linalg.qr(vec + 1e-3 * noise)[0]
         return lam, vec, partial
 
-    monkeypatch.setattr(trunc, "_eigh_desc", rough)
+    monkeypatch.setattr(trunc, "eigh_desc", rough)
     rng = np.random.default_rng(4)
     a = np.einsum("ia,ja,ka->ijk", *(rng.standard_normal((n, 12)) for n in (30, 40, 50)))
     a += 0.05 * rng.standard_normal(a.shape)
