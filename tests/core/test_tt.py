@@ -93,7 +93,7 @@ def test_each_factorisation_path_keeps_the_bound(rng, eps, method):
 
 @pytest.mark.parametrize("eps", [0.02, 0.2])
 @pytest.mark.parametrize("path,knobs", [
-    ("gram32r", {"PARTIAL_EIGH_MIN": 16, "PARTIAL_K_MIN": 2}),
+    ("gram32r", {"PARTIAL_EIGH_MIN": 16, "PARTIAL_K_MIN": 2, "PARTIAL_MAX": 2}),
     ("rand", {"_GRAM_MAX": 12}),
 ])
 def test_fast_paths_agree_with_dense_reference(rng, monkeypatch, eps, path, knobs):
@@ -615,7 +615,7 @@ def test_right_sweep_keeps_the_bound_and_matches_the_left_one(rng, eps):
 
 @pytest.mark.parametrize("eps", [0.02, 0.2])
 @pytest.mark.parametrize("path,knobs", [
-    ("gram32r", {"PARTIAL_EIGH_MIN": 16, "PARTIAL_K_MIN": 2}),
+    ("gram32r", {"PARTIAL_EIGH_MIN": 16, "PARTIAL_K_MIN": 2, "PARTIAL_MAX": 2}),
     ("rand", {"_GRAM_MAX": 8}),
 ])
 def test_right_sweep_fast_paths_agree_with_dense_reference(rng, monkeypatch, eps, path, knobs):

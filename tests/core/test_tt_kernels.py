@@ -118,7 +118,17 @@ def test_sampled_sweep_starts_at_the_end_that_compresses(end, want):
     assert ttsvd._choose_sweep(shape) == "left"
 
 
-def test_a_rank_near_half_the_gram_goes_to_the_full_eigh_after_one_subspace(monkeypatch):
+def _count_calls(monkeypatch, module, name, calls):
+    real = getattr(module, name)
+
+    def counted(g, k, *args, **kwargs):
+        calls.append((name, k))
+        return real(g, k, *args, **kwargs)
+
+    monkeypatch.setattr(module, name, counted)
+
+
+def test_a_rank_near_half_the_gram_goes_to_the_full_eigh_after_the_probe(monkeypatch):
     from ttcore.linalg import eig
 
     s = 1100  # above the size where the randomized partial eigensolver is tried
@@ -129,33 +139,38 @@ def test_a_rank_near_half_the_gram_goes_to_the_full_eigh_after_one_subspace(monk
     norm2 = float(lam.sum())
     allowance = float(lam[500:].sum())  # needs about 500 of 1100 eigenvectors
     calls = []
-    real = eig.subspace_eigh
-    monkeypatch.setattr(eig, "subspace_eigh",
-                        lambda g, k, iters=2: calls.append(k) or real(g, k, iters))
+    _count_calls(monkeypatch, eig, "probe", calls)
+    _count_calls(monkeypatch, eig, "subspace_eigh", calls)
     got, vec, partial = eig.eigh_desc(gram.copy(), norm2, allowance, None)
-    assert calls == [max(eig.PARTIAL_K_MIN, s // 8)] and not partial
+    assert calls == [("probe", max(eig.PARTIAL_K_MIN, s // 8))] and not partial
     np.testing.assert_allclose(got, lam, rtol=1e-3, atol=1e-5)
 
 
-def test_a_subspace_too_small_is_followed_by_one_sized_to_the_rank_not_doubled(monkeypatch):
+def test_a_probe_too_small_sizes_one_subspace_from_the_decay_of_its_ritz_values(monkeypatch):
+    # the probe (s / 8 = 150) cannot hold rank 170: the power law of its Ritz values predicts
+    # it, and the one subspace refined is OVERSAMPLE times that, not a doubling of the probe
     from ttcore.linalg import eig
 
     s = 1200
     rng = np.random.default_rng(1)
     q, _ = np.linalg.qr(rng.standard_normal((s, s)))
     lam = np.arange(1, s + 1, dtype=np.float64) ** -2.0  # power-law decay
-    gram = ((q * lam) @ q.T).astype(np.float32)
+    gram64 = (q * lam) @ q.T
+    gram = gram64.astype(np.float32)
     norm2 = float(lam.sum())
-    rank = 170  # above 0.8 of the first subspace (150), well below twice it
+    rank = 170
     allowance = float(lam[rank:].sum()) * 1.001
     calls = []
-    real = eig.subspace_eigh
-    monkeypatch.setattr(eig, "subspace_eigh",
-                        lambda g, k, iters=2: calls.append(k) or real(g, k, iters))
-    got, vec, partial = eig.eigh_desc(gram.copy(), norm2, allowance, None)
-    assert partial and calls[0] == s // 8 and len(calls) == 2
-    assert rank / 0.8 <= calls[1] < 2 * calls[0]
+    _count_calls(monkeypatch, eig, "probe", calls)
+    _count_calls(monkeypatch, eig, "subspace_eigh", calls)
+    got, vec, partial = eig.eigh_desc(gram.copy(), norm2, allowance, None, gram64=gram64)
+    assert partial and [c[0] for c in calls] == ["probe", "subspace_eigh"]
+    assert calls[0][1] == s // 8
+    assert 1.25 * rank <= calls[1][1] < 2 * calls[0][1]
     assert eig.select_rank(got, norm2, allowance, None)[0] == rank
+    # refined on the float64 Gram: the rank-170 basis leaves the exact tail to 1e-3 (1.7e-4
+    # here, a slow i^-2 decay; without the float64 step the float32 Gram's rounding adds more)
+    assert _tail_energy(gram64, vec[:, :rank]) <= float(lam[rank:].sum()) * (1 + 1e-3)
 
 
 def test_subspace_eigh_returns_float64_ritz_pairs_of_the_gram():
@@ -208,9 +223,8 @@ def test_float32_steps_reach_the_exact_error_at_their_ranks(monkeypatch):
     # truncations' to 1e-6 relative (unrefined: 3e-4 above it here)
     from ttcore import tt_svd
     from ttcore.linalg import eig
-    from ttcore.linalg import truncation as trunc
 
-    real = eig.eigh_desc
+    real = eig.full_eigh
 
     def rough(gram, *args, **kwargs):
         lam, vec, partial = real(gram, *args, **kwargs)
@@ -219,7 +233,7 @@ def test_float32_steps_reach_the_exact_error_at_their_ranks(monkeypatch):
             vec = np.linalg.qr(vec + 1e-3 * noise)[0]
         return lam, vec, partial
 
-    monkeypatch.setattr(trunc, "eigh_desc", rough)
+    monkeypatch.setattr(eig, "full_eigh", rough)
     rng = np.random.default_rng(4)
     a = np.einsum("ia,ja,ka->ijk", *(rng.standard_normal((n, 12)) for n in (30, 40, 50)))
     a += 0.05 * rng.standard_normal(a.shape)

@@ -15,13 +15,15 @@ import math
 import numpy as np
 import scipy.linalg
 
-__all__ = ["PARTIAL_EIGH_MIN", "PARTIAL_K_MIN", "eigh_desc", "next_subspace", "refine",
-           "select_rank", "subspace_eigh"]
+__all__ = ["OVERSAMPLE", "PARTIAL_EIGH_MIN", "PARTIAL_K_MIN", "PARTIAL_MAX", "eigh_desc",
+           "full_eigh", "next_subspace", "probe", "refine", "select_rank", "subspace_eigh"]
 
 #: Gram matrices at least this large get a randomized partial eigensolver first.
 PARTIAL_EIGH_MIN = 1024
 #: The smallest subspace the partial eigensolver starts with.
 PARTIAL_K_MIN = 64
+#: A subspace above ``1 / PARTIAL_MAX`` of the size costs about as much as the full ``eigh``.
+PARTIAL_MAX = 4
 
 
 def select_rank(eigvals_desc: np.ndarray, norm2: float, allowance: float,
@@ -39,33 +41,79 @@ def select_rank(eigvals_desc: np.ndarray, norm2: float, allowance: float,
     return r, capped
 
 
-def subspace_eigh(gram: np.ndarray, k: int, iters: int = 2) -> tuple[np.ndarray, np.ndarray]:
+def _orth(y: np.ndarray) -> np.ndarray:
+    """Orthonormal basis of ``y``'s columns in ``y``'s dtype (numpy's qr works in float64)."""
+    return scipy.linalg.qr(y, mode="economic", overwrite_a=True, check_finite=False)[0]
+
+
+def _powered(gram: np.ndarray, k: int, iters: int, start: np.ndarray | None) -> np.ndarray:
+    """``orth(G^(iters+1) X)`` in the Gram's dtype, orthonormalised after every product; ``X``
+    Gaussian (fixed seed), its leading columns ``start`` (an earlier subspace) when given."""
+    x = np.random.default_rng(0x5EED).standard_normal((gram.shape[0], k)).astype(gram.dtype)
+    if start is not None:
+        x[:, :start.shape[1]] = start
+    q = _orth(gram @ x)
+    for _ in range(iters):
+        q = _orth(gram @ q)
+    return q
+
+
+def probe(gram: np.ndarray, k: int, iters: int = 2) -> tuple[np.ndarray, np.ndarray]:
+    """A cheap look at the leading spectrum: Ritz pairs of a ``k``-dimensional subspace after
+    ``iters + 1`` products, Rayleigh-Ritz in the Gram's own dtype. The values (float64,
+    descending) only size the subspace that :func:`subspace_eigh` then refines; the vectors
+    (the Gram's dtype) start it."""
+    q = _powered(gram, k, iters, None)
+    t = q.T @ (gram @ q)
+    lam, w = scipy.linalg.eigh((t + t.T) * 0.5, check_finite=False)
+    return lam[::-1].astype(np.float64), q @ w[:, ::-1]
+
+
+def subspace_eigh(gram: np.ndarray, k: int, iters: int = 2, gram64: np.ndarray | None = None,
+                  start: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Top-``k`` eigenpairs of a symmetric PSD matrix by randomized subspace iteration.
 
-    Rayleigh-Ritz (in float64) on the subspace after ``iters`` power steps (in the Gram's
-    dtype); Ritz values never exceed the true eigenvalues, so a tail predicted from them
-    errs on the safe side. Deterministic (fixed seed). The vectors are float64.
+    ``iters + 1`` products in the Gram's dtype (from ``start``'s columns and Gaussian ones,
+    fixed seed), then a Rayleigh-Ritz in float64: with ``gram64`` (the float64 Gram a float32
+    ``gram`` was rounded from) after one more product with it - what :func:`refine` would
+    add - else on ``gram`` upcast in row blocks. In float32 the Rayleigh-Ritz leaked 1.45 %
+    more energy into the tail at the same rank than the exact eigenvectors (a 3648-wide Gram
+    at rank 516, 64 x 64 corduroy; more power steps did not help), in float64 0.006 %. Ritz
+    values never exceed the true eigenvalues, so a tail predicted from them errs on the safe
+    side. The vectors are float64.
     """
-    s = gram.shape[0]
-    rng = np.random.default_rng(0x5EED)
-
-    def orth(y: np.ndarray) -> np.ndarray:  # in the Gram's dtype (numpy's qr works in float64)
-        return scipy.linalg.qr(y, mode="economic", overwrite_a=True, check_finite=False)[0]
-
-    q = orth(gram @ rng.standard_normal((s, k)).astype(gram.dtype))
-    for _ in range(iters):
-        q = orth(gram @ q)
-    # Rayleigh-Ritz in float64 (the Gram upcast in row blocks): in float32 it leaked 1.45 %
-    # more energy into the tail at the same rank than the exact eigenvectors (a 3648-wide
-    # Gram at rank 516, 64 x 64 corduroy; more power steps did not help), in float64 0.006 %
-    q = orth(q.astype(np.float64))
-    gq = np.empty_like(q)
-    for a in range(0, s, 1024):
-        gq[a:a + 1024] = gram[a:a + 1024].astype(np.float64) @ q
+    q = _powered(gram, k, iters, start)
+    if gram64 is not None:
+        q = np.linalg.qr(gram64 @ q.astype(np.float64))[0]
+        gq = gram64 @ q
+    else:
+        q = _orth(q.astype(np.float64))
+        gq = np.empty_like(q)
+        for a in range(0, gram.shape[0], 1024):
+            gq[a:a + 1024] = gram[a:a + 1024].astype(np.float64) @ q
     t = q.T @ gq
-    t = (t + t.T) * 0.5
-    lam, w = scipy.linalg.eigh(t, check_finite=False)
+    lam, w = scipy.linalg.eigh((t + t.T) * 0.5, check_finite=False)
     return lam[::-1], q @ w[:, ::-1]
+
+
+def _extrapolated_rank(lam: np.ndarray, norm2: float, allowance: float, s: int) -> int | None:
+    """The rank at which the Ritz values ``lam`` (descending), continued by a power law
+    fitted to the values ``k/2 .. 3k/4`` (the converged ones), leave at most ``allowance``
+    of ``norm2``; ``None`` with fewer than 4 of them to fit."""
+    k = lam.size
+    floor = 1e-300 * max(norm2, 1.0)
+    need = norm2 - float(np.sum(lam)) - allowance
+    lo, hi = k // 2, (3 * k) // 4
+    if hi - lo < 4 or lam[hi - 1] <= floor:
+        return None
+    if need <= 0:
+        return k
+    i = np.arange(lo, hi) + 1.0
+    p = -np.polyfit(np.log(i), np.log(np.maximum(lam[lo:hi], floor)), 1)[0]
+    j = np.arange(k + 1, s + 1, dtype=np.float64)
+    cum = np.cumsum(lam[hi - 1] * (j / hi) ** -max(p, 0.0))
+    fits = np.flatnonzero(cum >= need)
+    return k + 1 + int(fits[0]) if fits.size else s
 
 
 def next_subspace(lam: np.ndarray, norm2: float, allowance: float, s: int) -> int:
@@ -73,56 +121,76 @@ def next_subspace(lam: np.ndarray, norm2: float, allowance: float, s: int) -> in
 
     The energy left beyond the subspace (``norm2`` minus the Ritz values, minus the
     allowance) must be covered by the eigenvalues after ``k``. Each is at most the last Ritz
-    value (a lower bound on how many are needed); a power law fitted to the Ritz values
-    ``k/2 .. 3k/4`` (the converged ones) and extrapolated gives an estimate, taken with 10 %
-    to spare (with fewer than 4 of them to fit: ``2 k``). Doubling instead (the earlier rule) overshot: the 64 x 64 corduroy's second
-    right-to-left step (a 3078-wide Gram at rank 448) ran at ``k = 768`` after 384, 2.1 s
-    against 1.4 s at 576, and its third (1344 wide) ran two subspaces before the full
-    ``eigh`` it needed. At least ``1.25 k``.
+    value (a lower bound on how many are needed); the power-law extrapolation of
+    :func:`_extrapolated_rank` gives an estimate, taken with 10 % to spare (with fewer than 4
+    values to fit: ``2 k``). Doubling instead (the earlier rule) overshot: the 64 x 64
+    corduroy's second right-to-left step (a 3078-wide Gram at rank 448) ran at ``k = 768``
+    after 384, 2.1 s against 1.4 s at 576. At least ``1.25 k``.
     """
     k = lam.size
     lam = np.clip(lam.astype(np.float64), 0.0, None)
     need = norm2 - float(np.sum(lam)) - allowance
-    floor = 1e-300 * max(norm2, 1.0)
-    more = need / max(float(lam[-1]), floor)  # at least this many more
-    lo, hi = k // 2, (3 * k) // 4
+    more = need / max(float(lam[-1]), 1e-300 * max(norm2, 1.0))  # at least this many more
     least = max(int(math.ceil(1.25 * k)), int(math.ceil((k + max(0.0, more)) / 0.8)))
-    if hi - lo < 4 or lam[hi - 1] <= floor:  # too few Ritz values to fit: double
+    est = _extrapolated_rank(lam, norm2, allowance, s)
+    if est is None:
         return max(2 * k, least)
-    i = np.arange(lo, hi) + 1.0
-    p = -np.polyfit(np.log(i), np.log(np.maximum(lam[lo:hi], floor)), 1)[0]
-    j = np.arange(k + 1, s + 1, dtype=np.float64)
-    cum = np.cumsum(lam[hi - 1] * (j / hi) ** -max(p, 0.0))
-    fits = np.flatnonzero(cum >= need)
-    est = k + 1 + int(fits[0]) if fits.size else s
     return max(least, int(math.ceil(1.1 * est / 0.8)))
 
 
+#: The subspace refined by :func:`subspace_eigh` is this many times the rank the probe
+#: predicts. On the 64 x 64 corduroy's 2673-wide Gram at rank 317 (eps 0.03, right to left),
+#: the energy the exact eigenvectors keep minus the subspace's, as a fraction of the trace,
+#: started from the probe (2 products) with 2 more and the float64 one: 3.9e-8 at 1.3 r,
+#: 8.7e-9 at 1.45 r (1.1 s with the probe; the earlier two subspaces and refine: 7.9e-9 in
+#: 1.8 s); without the probe's start, 3 products: 1.1e-7 at 1.25 r, 7e-9 at 1.45 r.
+OVERSAMPLE = 1.45
+
+
 def eigh_desc(gram: np.ndarray, norm2: float, allowance: float, max_rank: int | None,
-               full: bool = False) -> tuple[np.ndarray, np.ndarray, bool]:
+              full: bool = False, gram64: np.ndarray | None = None
+              ) -> tuple[np.ndarray, np.ndarray, bool]:
     """Eigenpairs of the Gram matrix in descending order, possibly only the leading ones.
 
-    For large matrices whose needed rank is a small part of the size, a
-    randomized subspace iteration (a few GEMMs) replaces the full ``eigh``
-    (whose tridiagonalisation is slow, memory-bound BLAS-2). The subspace is
-    first ``s / 8`` and must hold the predicted rank with 20% to
-    spare (at most s / 4); beyond that a subspace iteration costs about as much as the full
-    ``eigh`` (measured at ``s = 2349``: 16 s for ``k = s / 2`` and for the full
-    ``eigh``, 4-6 s for ``s / 8`` and ``s / 4``). After a subspace too small, the next one
-    is sized from the energy it left out and the decay of its Ritz values
-    (:func:`next_subspace`), so a rank near ``s / 2`` goes to the full ``eigh`` at once
-    instead of through two subspace iterations first. Returns ``(lam, vec, partial)``.
+    For large matrices whose needed rank is a small part of the size, a randomized subspace
+    iteration (a few GEMMs) replaces the full ``eigh`` (whose tridiagonalisation is slow,
+    memory-bound BLAS-2). A cheap probe (:func:`probe`, ``s / 8`` vectors, Rayleigh-Ritz in
+    the Gram's dtype) predicts the rank - from its Ritz values, or extrapolated from their
+    decay when they cannot hold it (:func:`_extrapolated_rank`) - and one subspace of
+    :data:`OVERSAMPLE` times that rank, started from the probe's vectors, is refined
+    (:func:`subspace_eigh`, in float64 on ``gram64`` when given). It must hold its rank with
+    20% to spare, else a larger one follows (:func:`next_subspace`). A subspace above ``s /
+    4`` costs about as much as the full ``eigh`` (measured at ``s = 2349``: 16 s for ``k = s
+    / 2`` and for the full ``eigh``, 4-6 s for ``s / 8`` and ``s / 4``), so such a rank goes
+    to the full ``eigh`` at once. The probe replaced a first float64-refined subspace of
+    ``s / 8`` that the corduroy's rank outgrew (1.8 s for that step's eigenpairs, now 1 s).
+    With ``gram64`` the pairs are refined on it (:func:`refine` for the full ``eigh``).
+    Returns ``(lam, vec, partial)``.
     """
     s = gram.shape[0]
     if not full and s >= PARTIAL_EIGH_MIN:
         k = max(PARTIAL_K_MIN, s // 8)
-        while 4 * k <= s:
-            lam, vec = subspace_eigh(gram, k)
-            r, capped = select_rank(lam, norm2, allowance, max_rank)
+        lam, vec = probe(gram, k, iters=1)
+        r, _ = select_rank(lam, norm2, allowance, max_rank)
+        if r > 0.8 * k:  # the probe cannot hold it: extrapolate the decay of its Ritz values
+            est = _extrapolated_rank(lam, norm2, allowance, s)
+            r = min(max(r, est or int(math.ceil(1.25 * k))), max_rank or s)
+        k = max(PARTIAL_K_MIN, int(math.ceil(OVERSAMPLE * r)))
+        while PARTIAL_MAX * k <= s:
+            lam, vec = subspace_eigh(gram, k, iters=1, gram64=gram64, start=vec[:, :k])
+            r, _ = select_rank(lam, norm2, allowance, max_rank)
             if r <= 0.8 * k:
                 return lam, vec, True
-            k = next_subspace(lam, norm2, allowance, s)
-    lam, vec = scipy.linalg.eigh(gram, overwrite_a=not full, check_finite=False, driver="evd")
+            k = max(int(math.ceil(OVERSAMPLE * r)), next_subspace(lam, norm2, allowance, s))
+    eig = full_eigh(gram, overwrite=not full)
+    return eig if gram64 is None else refine(gram64, eig, norm2, allowance, max_rank)
+
+
+def full_eigh(gram: np.ndarray, overwrite: bool = False
+              ) -> tuple[np.ndarray, np.ndarray, bool]:
+    """All eigenpairs (LAPACK ``syevd``) in descending order, as :func:`eigh_desc` returns
+    them; ``overwrite`` lets LAPACK use ``gram`` as workspace."""
+    lam, vec = scipy.linalg.eigh(gram, overwrite_a=overwrite, check_finite=False, driver="evd")
     return lam[::-1], vec[:, ::-1], False
 
 

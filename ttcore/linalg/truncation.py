@@ -29,7 +29,7 @@ import scipy.linalg
 from .._validate import check_memory
 from ..progress import ProgressCallback, report
 from . import operands
-from .eig import eigh_desc, refine, select_rank
+from .eig import eigh_desc, select_rank
 from .norms import sq_norm
 from .operands import (
     Matrix,
@@ -253,8 +253,7 @@ def _left(mat: Matrix, norm2: float | None, rel: float, max_rank: int | None, dt
     acc64 = gram if gram.dtype != gdtype else None
     gram = gram.astype(gdtype, copy=False)
     report(progress, 0.6, f"{label}: eigendecomposition ({s} x {s})")
-    eig = refine(acc64, eigh_desc(gram, norm2, allowance, max_rank), norm2, allowance,
-                  max_rank)
+    eig = eigh_desc(gram, norm2, allowance, max_rank, gram64=acc64)
     if acc64 is not None:  # the eigh may have overwritten the float32 Gram: complete from this
         gram = acc64
     del acc64
@@ -341,8 +340,8 @@ def _right(op: Rows, norm2: float | None, rel: float, max_rank: int | None, dtyp
     acc64 = gram if gram.dtype != gdtype else None
     gram = gram.astype(gdtype, copy=False)
     report(progress, 0.6, f"{label}: eigendecomposition ({s} x {s})")
-    eig = refine(acc64, eigh_desc(gram if gram64 is None else gram.copy(), norm2, allowance,
-                                    max_rank), norm2, allowance, max_rank)
+    eig = eigh_desc(gram if gram64 is None else gram.copy(), norm2, allowance, max_rank,
+                    gram64=acc64)
     if acc64 is not None:  # the eigh may have overwritten the float32 Gram: complete from this
         gram = acc64
     del acc64
