@@ -298,3 +298,43 @@ def test_bond_spectra_are_the_unfoldings_singular_values_and_predict_the_roundin
         assert ranks[0] == real.ranks[0]  # the first bond sees the very same spectrum
         assert all(p >= r for p, r in zip(ranks, real.ranks, strict=True))  # never under
         assert drift <= eps * (1 + 1e-9)
+
+
+@pytest.mark.parametrize("dtype,lo,hi", [(np.uint8, 0, 255), (np.int8, -128, 127)])
+def test_byte_gram_is_exact_for_one_byte_integers(dtype, lo, hi):
+    # the extremes make every float32 chunk sum reach 256 * 255^2 (or 256 * 128^2), the
+    # largest partial sum the chunking allows; the reference is integer arithmetic
+    from ttcore.linalg import operands
+
+    rng = np.random.default_rng(6)
+    rows = rng.integers(lo, hi + 1, (1000 + operands.BYTE_CHUNK // 3, 9)).astype(dtype)
+    rows[:600, :3] = lo if lo < 0 else hi
+    want = rows.astype(np.int64).T @ rows.astype(np.int64)
+    got = np.zeros((9, 9))
+    blk = rows.astype(np.float32)
+    operands.byte_gram_add(got, blk.T)  # the rows' Gram, as the right sweep passes it
+    np.testing.assert_array_equal(got, want.astype(np.float64))
+    wide = np.zeros((9, 9))
+    operands.byte_gram_add(wide, np.ascontiguousarray(blk.T))  # a C-ordered wide block
+    np.testing.assert_array_equal(wide, want.astype(np.float64))
+
+
+def test_a_uint8_input_takes_the_exact_gram_and_agrees_with_its_float64_copy(monkeypatch):
+    from ttcore import tt_svd
+    from ttcore.linalg import truncation as trunc
+
+    rng = np.random.default_rng(7)
+    smooth = np.einsum("ia,ja,ka,la->ijkl", *(rng.random((n, 3)) for n in (6, 7, 8, 9)))
+    a = np.clip(60 * smooth + rng.integers(0, 8, smooth.shape), 0, 255).astype(np.uint8)
+    calls = []
+    real = trunc.byte_gram_add
+    monkeypatch.setattr(trunc, "byte_gram_add", lambda g, m: calls.append(m.shape) or real(g, m))
+    tt8 = tt_svd(a, 0.05, sweep="right")
+    assert calls and all(shape[0] == 9 for shape in calls)  # the first step: 9 x 9 Gram
+    calls.clear()
+    tt64 = tt_svd(a.astype(np.float64), 0.05, sweep="right")
+    assert not calls
+    assert tt8.ranks == tt64.ranks
+    assert tt8.error == pytest.approx(tt64.error, rel=1e-5)
+    true = float(np.linalg.norm(tt8.full().astype(np.float64) - a) / np.linalg.norm(a * 1.0))
+    assert tt8.error == pytest.approx(true, rel=2e-3) and true <= 0.05

@@ -15,8 +15,9 @@ import numpy as np
 import scipy.linalg
 import scipy.linalg.blas as blas
 
-__all__ = ["BLOCK_ELEMS", "Matrix", "Rows", "Transposed", "block_elems", "compact_columns",
-           "orthonormalize", "symmetrize_upper", "syrk_add"]
+__all__ = ["BLOCK_ELEMS", "BYTE_CHUNK", "Matrix", "Rows", "Transposed", "block_elems",
+           "byte_gram_add", "compact_columns", "is_bytes", "orthonormalize", "symmetrize_upper",
+           "syrk_add"]
 
 #: Elements of one converted input block (float32: 32 MiB).
 BLOCK_ELEMS = 1 << 23
@@ -300,6 +301,39 @@ def syrk_add(g: np.ndarray, m: np.ndarray) -> None:
         g += f(1.0, m, trans=0)
     else:
         g += f(1.0, np.ascontiguousarray(m).T, trans=1)
+
+
+#: Products of 1-byte integers summed in float32 are exact over this many terms: every partial
+#: sum is an integer of magnitude at most ``256 * 255**2 < 2**24``, whatever the order.
+BYTE_CHUNK = 256
+
+
+def is_bytes(dtype: np.dtype) -> bool:
+    """Whether ``dtype`` is a 1-byte integer (uint8, int8; bool arrays are viewed as uint8)."""
+    d = np.dtype(dtype)
+    return d.kind in "iu" and d.itemsize == 1
+
+
+def byte_gram_add(g: np.ndarray, m: np.ndarray) -> None:
+    """``g += m @ m.T`` *exactly*, for a float32 ``m`` holding 1-byte integers, ``g`` float64.
+
+    The contracted index is cut into chunks of :data:`BYTE_CHUNK`: each chunk's float32
+    product is exact (integers below ``2**24``), and their float64 sum is exact below
+    ``2**53`` (``2**37`` chunks). Batched float32 GEMMs instead of a float64 ``syrk``: on an
+    81-wide Gram (the 64 x 64 corduroy's first right-to-left step, 995328 rows) 0.22 s
+    against 0.58 s of CPU, the conversion included. ``g`` comes out full (both triangles).
+    """
+    s, k = m.shape
+    full = k // BYTE_CHUNK * BYTE_CHUNK
+    if full:
+        chunks = m[:, :full].reshape(s, -1, BYTE_CHUNK).transpose(1, 0, 2)  # (c, s, chunk)
+        step = max(1, (1 << 22) // max(1, s * s))  # temporaries of at most 16 MiB
+        for c in range(0, chunks.shape[0], step):
+            part = chunks[c:c + step]
+            g += np.matmul(part, part.transpose(0, 2, 1)).sum(axis=0, dtype=np.float64)
+    if full < k:
+        rest = m[:, full:]
+        g += rest @ rest.T
 
 
 def symmetrize_upper(g: np.ndarray) -> np.ndarray:

@@ -35,7 +35,9 @@ from .operands import (
     Matrix,
     Rows,
     Transposed,
+    byte_gram_add,
     compact_columns,
+    is_bytes,
     orthonormalize,
     symmetrize_upper,
     syrk_add,
@@ -153,17 +155,25 @@ def _gram_dtype(dtype: np.dtype, rel: float, float32_ok: bool = True) -> np.dtyp
 
 
 def _gram(blocks: Any, s: int, acc: Any, transpose: bool, total: int, norm2: float | None,
-          progress: ProgressCallback | None, label: str) -> tuple[np.ndarray, float]:
+          progress: ProgressCallback | None, label: str, exact: bool = False
+          ) -> tuple[np.ndarray, float]:
     """The ``s x s`` Gram of the short side, summed block by block with ``syrk``, and
-    ``||M||^2`` (measured in the same pass when not given)."""
+    ``||M||^2`` (measured in the same pass when not given).
+
+    ``exact``: the blocks are float32 holding 1-byte integers and ``acc`` is float64; the
+    Gram is summed exactly (:func:`~ttcore.linalg.operands.byte_gram_add`) and ``||M||^2``
+    is its trace."""
     gram = np.zeros((s, s), dtype=acc)
     measured = 0.0
+    add = byte_gram_add if exact else syrk_add
     for _, b, blk in blocks:
-        syrk_add(gram, blk.T if transpose else blk)
-        if norm2 is None:
+        add(gram, blk.T if transpose else blk)
+        if norm2 is None and not exact:
             measured += sq_norm(blk)
         report(progress, 0.6 * b / total, f"{label}: Gram matrix")
     symmetrize_upper(gram)
+    if exact and norm2 is None:
+        measured = float(np.trace(gram))
     return gram, measured if norm2 is None else norm2
 
 
@@ -334,7 +344,10 @@ def _right(op: Rows, norm2: float | None, rel: float, max_rank: int | None, dtyp
     if keep_c:
         work += m * min(s, max_rank or s) * (itemsize + dtype.itemsize)
     check_memory(int(work), f"{label} (Gram {s} x {s})")
-    gram, norm2 = _gram(op.row_blocks(gdtype), s, acc, True, m, norm2, progress, label)
+    # the first step of a uint8 input keeps only V, judged on the float64 Gram: summed exactly
+    exact = not keep_c and op.right is None and is_bytes(op.tensor.dtype)
+    gram, norm2 = _gram(op.row_blocks(np.dtype(np.float32) if exact else gdtype), s, acc, True,
+                        m, norm2, progress, label, exact=exact)
     allowance = rel * norm2
     gram64 = gram if not keep_c else None
     acc64 = gram if gram.dtype != gdtype else None
