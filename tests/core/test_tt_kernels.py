@@ -338,3 +338,21 @@ def test_a_uint8_input_takes_the_exact_gram_and_agrees_with_its_float64_copy(mon
     assert tt8.error == pytest.approx(tt64.error, rel=1e-5)
     true = float(np.linalg.norm(tt8.full().astype(np.float64) - a) / np.linalg.norm(a * 1.0))
     assert tt8.error == pytest.approx(true, rel=2e-3) and true <= 0.05
+
+
+def test_syrk_add_accumulates_wide_float32_grams_in_place():
+    # the in-place ssyrk branch (float32 Gram, an F-ordered block at least _GEMM_GRAM_MIN
+    # wide): two blocks summed into the upper triangle of the very array passed in
+    from ttcore.linalg import operands
+
+    rng = np.random.default_rng(8)
+    s = operands._GEMM_GRAM_MIN + 7
+    blocks = [rng.standard_normal((40, s)).astype(np.float32) for _ in range(2)]
+    g = np.zeros((s, s), np.float32)
+    buf = g.ctypes.data
+    for blk in blocks:
+        operands.syrk_add(g, blk.T)  # blk.T: F-ordered, s x 40
+    assert g.ctypes.data == buf
+    operands.symmetrize_upper(g)
+    want = sum(b.astype(np.float64).T @ b.astype(np.float64) for b in blocks)
+    np.testing.assert_allclose(g, want, rtol=0, atol=1e-4 * np.abs(want).max())

@@ -292,7 +292,16 @@ def syrk_add(g: np.ndarray, m: np.ndarray) -> None:
     :func:`symmetrize_upper` once the sum is done.
     """
     if m.dtype == np.float32 and m.shape[0] >= _GEMM_GRAM_MIN:
-        g += m @ m.T  # wide: OpenBLAS's sgemm beats its ssyrk though it does twice the flops
+        if g.dtype == np.float32 and g.flags.c_contiguous and m.flags.f_contiguous:
+            # accumulated in place: the upper triangle of a C-ordered g is the lower one of
+            # g.T (F-ordered). A 2673-wide Gram of 11 blocks (the corduroy's second step):
+            # 1.29 s against 1.55 s for a float64 sum of numpy's products (a fresh 28 MB
+            # temporary, page faults and a float64 add per block)
+            out = blas.ssyrk(1.0, m, beta=1.0, c=g.T, trans=0, lower=1, overwrite_c=1)
+            if not np.shares_memory(out, g):  # scipy copied c after all
+                g.T[...] = out
+            return
+        g += m @ m.T  # numpy's sgemm-based product of the whole block, added
         return
     f = blas.dsyrk if m.dtype == np.float64 else blas.ssyrk
     if m.flags.c_contiguous:

@@ -339,7 +339,11 @@ def _right(op: Rows, norm2: float | None, rel: float, max_rank: int | None, dtyp
     if n > m or s > _GRAM_MAX:
         return _right_by_left(op, norm2, rel, max_rank, dtype, gdtype, progress, label, last)
     itemsize = gdtype.itemsize
-    acc = np.float64 if (s * s * 8 <= (64 << 20) or not keep_c) else gdtype
+    # a kept C is measured on its own, so the Gram only proposes V: summed in the compute dtype
+    # in place (float32: syrk_add's in-place ssyrk), upcast afterwards for the float64 step of
+    # the eigensolver when small enough (error at the corduroy's ranks unchanged, +2.7e-6
+    # relative to the exact truncations' against +2.4e-6 with a float64 sum)
+    acc = np.float64 if not keep_c else gdtype
     work = s * s * (8 + 4 * itemsize) + 2 * operands.block_elems(m * n) * itemsize
     if keep_c:
         work += m * min(s, max_rank or s) * (itemsize + dtype.itemsize)
@@ -351,6 +355,8 @@ def _right(op: Rows, norm2: float | None, rel: float, max_rank: int | None, dtyp
     allowance = rel * norm2
     gram64 = gram if not keep_c else None
     acc64 = gram if gram.dtype != gdtype else None
+    if acc64 is None and gram.dtype == np.float32 and s * s * 8 <= (64 << 20):
+        acc64 = gram.astype(np.float64)
     gram = gram.astype(gdtype, copy=False)
     report(progress, 0.6, f"{label}: eigendecomposition ({s} x {s})")
     eig = eigh_desc(gram if gram64 is None else gram.copy(), norm2, allowance, max_rank,
