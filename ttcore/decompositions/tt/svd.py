@@ -56,6 +56,7 @@ from ..._validate import ToleranceWarning, check_array, check_eps, check_memory,
 from ...linalg import operands
 from ...linalg.norms import sq_norm
 from ...linalg.operands import Matrix, Rows
+from ...linalg.threads import BlasThreads, blas_threads, check_threads
 from ...linalg.truncation import truncate
 from ...progress import ProgressCallback, report, scaled, with_eta
 from .rounding import Budget, check_budget, step_allowance
@@ -76,6 +77,7 @@ def tt_svd(
     budget: Budget = "adaptive",
     dtype: DTypeLike = np.float32,
     sweep: Literal["auto", "left", "right"] = "auto",
+    threads: BlasThreads = "auto",
 ) -> TensorTrain:
     """Compress a dense tensor into a tensor train with relative error at most ``eps``.
 
@@ -113,6 +115,13 @@ def tt_svd(
         ``"auto"`` (default) takes the direction whose second step - the last
         one on a whole input's worth of values - has the smaller short side in
         the worst case: right to left for a BTF in order x, y, c, v, l.
+    threads
+        BLAS threads for the job: ``"auto"`` (default) takes the cores other processes
+        leave free, at least 1 and at most what BLAS is configured for
+        (:func:`ttcore.linalg.threads.auto_threads`; one thread, unprobed, below
+        ``2**24`` values) - on a loaded 2-core machine 2 OpenBLAS threads made a TT-SVD
+        10x slower than 1; an integer: that many; ``None``: BLAS as configured. The
+        previous count is restored afterwards.
 
     Returns
     -------
@@ -125,7 +134,8 @@ def tt_svd(
     ------
     ValueError
         Bad array (0-d, empty, NaN/Inf), ``eps`` outside [0, 1), ``order`` not a
-        permutation, ``max_rank < 1`` or a dtype other than float32/float64.
+        permutation, ``max_rank < 1``, a dtype other than float32/float64 or ``threads``
+        neither ``"auto"``, a positive integer nor ``None``.
     InsufficientMemoryError
         When a step's planned working set does not fit (raised before it allocates).
     Cancelled
@@ -146,8 +156,17 @@ def tt_svd(
         raise ValueError(f"sweep must be 'auto', 'left' or 'right', got {sweep!r}")
     if a.dtype == np.bool_:
         a = a.view(np.uint8)
+    check_threads(threads)
     progress = with_eta(progress)
+    with blas_threads(threads, a.size) as n_threads:
+        log.debug("TT-SVD: BLAS threads %s", "as configured" if n_threads is None else n_threads)
+        return _tt_svd(a, eps, perm, max_rank, progress, budget, cdtype, sweep)
 
+
+def _tt_svd(a: np.ndarray, eps: float, perm: tuple[int, ...], max_rank: int | None,
+            progress: ProgressCallback | None, budget: Budget, cdtype: np.dtype,
+            sweep: Literal["auto", "left", "right"]) -> TensorTrain:
+    """:func:`tt_svd` after validation, with BLAS threads set."""
     view = a.transpose(perm)  # strided view: no permuted copy
     if sweep == "auto":
         sweep = _choose_sweep(view.shape) if view.ndim < 4 else _sampled_sweep(view, eps,
@@ -240,11 +259,11 @@ def _finish_tt(cores: list[np.ndarray], perm: tuple[int, ...], eps: float,
     if not capped_any and error > eps:
         warnings.warn(f"float rounding left the relative error at {error:.6g}, above "
                       f"eps={eps:g}; compress with dtype=float64 for a strict bound",
-                      ToleranceWarning, stacklevel=2)
+                      ToleranceWarning, stacklevel=3)
     if capped_any and error > eps:
         warnings.warn(f"max_rank={max_rank} binds: the achieved relative error {error:.4g} "
                       f"exceeds eps={eps:g}; raise max_rank to meet the tolerance",
-                      ToleranceWarning, stacklevel=3)
+                      ToleranceWarning, stacklevel=4)
     return TensorTrain(cores, perm, error=error, norm=math.sqrt(norm2), rank_capped=capped_any,
                        eps=eps, methods=tuple(methods))
 
