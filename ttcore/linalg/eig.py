@@ -46,15 +46,26 @@ def _orth(y: np.ndarray) -> np.ndarray:
     return scipy.linalg.qr(y, mode="economic", overwrite_a=True, check_finite=False)[0]
 
 
-def _powered(gram: np.ndarray, k: int, iters: int, start: np.ndarray | None) -> np.ndarray:
-    """``orth(G^(iters+1) X)`` in the Gram's dtype, orthonormalised after every product; ``X``
-    Gaussian (fixed seed), its leading columns ``start`` (an earlier subspace) when given."""
+def _lu_basis(y: np.ndarray) -> np.ndarray:
+    """A well-conditioned basis of ``y``'s columns: the (row-permuted) unit lower triangular
+    factor of its LU decomposition with partial pivoting - the same range as a QR's, for a
+    third of the work (2673 x 485 float32: 0.019 s against 0.066 s), between power steps
+    where only the range matters."""
+    return scipy.linalg.lu(y, permute_l=True, overwrite_a=True, check_finite=False)[0]
+
+
+def _powered(gram: np.ndarray, k: int, iters: int, start: np.ndarray | None,
+             orthonormal: bool = True) -> np.ndarray:
+    """A basis of ``G^(iters+1) X`` in the Gram's dtype, renormalised after every product
+    (LU, :func:`_lu_basis`; the last one a QR when ``orthonormal``); ``X`` Gaussian (fixed
+    seed), its leading columns ``start`` (an earlier subspace) when given."""
     x = np.random.default_rng(0x5EED).standard_normal((gram.shape[0], k)).astype(gram.dtype)
     if start is not None:
         x[:, :start.shape[1]] = start
-    q = _orth(gram @ x)
-    for _ in range(iters):
-        q = _orth(gram @ q)
+    q = x
+    for i in range(iters + 1):
+        y = gram @ q
+        q = _orth(y) if orthonormal and i == iters else _lu_basis(y)
     return q
 
 
@@ -82,7 +93,7 @@ def subspace_eigh(gram: np.ndarray, k: int, iters: int = 2, gram64: np.ndarray |
     values never exceed the true eigenvalues, so a tail predicted from them errs on the safe
     side. The vectors are float64.
     """
-    q = _powered(gram, k, iters, start)
+    q = _powered(gram, k, iters, start, orthonormal=gram64 is None)
     if gram64 is not None:
         q = np.linalg.qr(gram64 @ q.astype(np.float64))[0]
         gq = gram64 @ q
