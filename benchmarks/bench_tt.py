@@ -182,7 +182,9 @@ def main(argv: list[str] | None = None) -> int:
     # ---- TT-SVD ----------------------------------------------------------------
     with PeakRSS() as mem:
         c_ours = time.process_time()
-        t_ours, tt = timed(lambda: tt_svd(btf, args.eps))
+        # the contenders' thread count, not tt_svd's default "auto" (free cores, at most the
+        # configured count, after a 50 ms load probe): the same BLAS threads for everyone
+        t_ours, tt = timed(lambda: tt_svd(btf, args.eps, threads=int(_THREADS)))
         c_ours = time.process_time() - c_ours
     full = tt.full()
     true_err = relative_error(btf, full)
@@ -195,7 +197,7 @@ def main(argv: list[str] | None = None) -> int:
           f"PSNR {psnr_from_relative_error(true_err, norm, btf.size):.2f} dB")
     print(f"  peak RSS increase {mem.peak / 2**20:.0f} MiB = {mem.peak / f32_bytes:.2f}x "
           f"the float32 input")
-    uni = tt_svd(btf, args.eps, budget="uniform")
+    uni = tt_svd(btf, args.eps, budget="uniform", threads=int(_THREADS))
     print(f"  uniform budget eps/sqrt(N-1): ranks {uni.ranks}, {uni.n_params} params "
           f"(adaptive needs {tt.n_params / uni.n_params:.2f}x of that), error {uni.error:.6f}")
     del uni
