@@ -44,7 +44,8 @@ from ..decompositions.tt.train import TensorTrain
 from ..linalg import operands
 from ..linalg.norms import sq_norm
 from ..linalg.operands import orthonormalize
-from ..linalg.truncation import _eigh_desc, _ladder
+from ..linalg.eig import eigh_desc
+from ..linalg.truncation import _ladder
 from ..progress import ProgressCallback, report, scaled, with_eta
 from . import kernels
 from .budget import BASELINE_NOTE, Plan, default_budget, parse_size
@@ -176,7 +177,7 @@ def _basis(gram: np.ndarray, norm2: float, allowance: float, cap: int | None, la
     it with whatever it computed. Returns ``(V, computed, kept, capped, partial)``.
     """
     s = gram.shape[0]
-    eig = _eigh_desc(gram.copy(), norm2, allowance, cap)
+    eig = eigh_desc(gram.copy(), norm2, allowance, cap)
 
     def project(vec: np.ndarray, r: int) -> tuple[Any, np.ndarray]:
         v = orthonormalize(np.ascontiguousarray(vec[:, :r]))
