@@ -356,3 +356,13 @@ def test_syrk_add_accumulates_wide_float32_grams_in_place():
     operands.symmetrize_upper(g)
     want = sum(b.astype(np.float64).T @ b.astype(np.float64) for b in blocks)
     np.testing.assert_allclose(g, want, rtol=0, atol=1e-4 * np.abs(want).max())
+
+
+@pytest.mark.parametrize("s", [1, 7, 256, 257, 600])
+def test_symmetrize_upper_copies_the_upper_triangle_down_across_its_bands(s):
+    from ttcore.linalg import operands
+
+    g = np.random.default_rng(s).standard_normal((s, s)).astype(np.float32)
+    want = np.triu(g) + np.triu(g, 1).T
+    assert operands.symmetrize_upper(g) is g
+    np.testing.assert_array_equal(g, want)
