@@ -26,7 +26,8 @@ default):
 
 A machine probe (``_probe.py``: sgemm/dgemm GFLOP/s, memory GB/s) opens the run.
 Peak memory of ttcore is the resident set size sampled every 2 ms during the call,
-minus the size before it; a peer's is its process's ``ru_maxrss``. Times drift on a
+minus the size before it (the sampler thread's CPU time is taken off ttcore's); a peer's is
+its process's ``ru_maxrss``. Times drift on a
 shared machine; the ratios in one run are what to compare.
 """
 
@@ -84,12 +85,14 @@ class PeakRSS:
         self.proc = psutil.Process()
         self.interval = interval
         self.peak = 0
+        self.cpu = 0.0
         self._stop = threading.Event()
 
     def _run(self) -> None:
         while not self._stop.is_set():
             self.peak = max(self.peak, self.proc.memory_info().rss - self.base)
             time.sleep(self.interval)
+        self.cpu = time.thread_time()  # the sampler's own CPU time, for the caller to subtract
 
     def __enter__(self) -> PeakRSS:
         gc.collect()
@@ -186,6 +189,9 @@ def main(argv: list[str] | None = None) -> int:
         # configured count, after a 50 ms load probe): the same BLAS threads for everyone
         t_ours, tt = timed(lambda: tt_svd(btf, args.eps, threads=int(_THREADS)))
         c_ours = time.process_time() - c_ours
+    # the process's CPU time less the RSS sampler thread's (a psutil call every 2 ms), which
+    # the peers' runs (ru_maxrss, no sampler) do not carry
+    c_ours -= mem.cpu
     full = tt.full()
     true_err = relative_error(btf, full)
     del full
