@@ -16,6 +16,7 @@ from ttcore import Cancelled, TensorTrain, tt_svd
 from ttcore.decompositions.tt import svd as ttmod
 from ttcore.linalg import operands
 from ttcore.linalg import eig
+from ttcore.linalg import randomized
 from ttcore.linalg import truncation as trunc
 
 SETTINGS = settings(max_examples=25, deadline=None,
@@ -546,16 +547,51 @@ def test_a_small_job_fits_a_small_budget(rng, monkeypatch, sweep, gram_max):
 def test_randomized_path_refuses_growth_that_cannot_fit(rng, monkeypatch):
     monkeypatch.setattr(trunc, "_GRAM_MAX", 12)
     a = rng.standard_normal((40, 40, 40)).astype(np.float32)
-    monkeypatch.setattr(trunc, "check_memory", _fake_limit(2_000_000))
+    for module in (trunc, randomized):  # neither the range finder nor a Gram fits
+        monkeypatch.setattr(module, "check_memory", _fake_limit(2_000_000, "Gram"))
     with pytest.raises(ttcore.InsufficientMemoryError, match="randomized range finder"):
         tt_svd(a, 0.01)
 
 
-def _fake_limit(limit: int):
+def _fake_limit(limit: int, *also: str):
     def check(nbytes: int, what: str, fraction: float = 0.9) -> None:
-        if "randomized" in what and nbytes > limit:
+        if any(w in what for w in ("randomized", *also)) and nbytes > limit:
             raise ttcore.InsufficientMemoryError(f"{what} needs {nbytes} bytes")
     return check
+
+
+@pytest.mark.parametrize("side", ["left", "right"])
+def test_range_finder_gives_way_to_the_gram_near_full_rank(rng, monkeypatch, side):
+    """A short side above the Gram limit whose rank turns out near full: the range finder
+    stops at a sixth of it (a 2048-rank range finder on a full-size step needed 19.7 GiB
+    where a Gram of the same side fits) and the Gram answers, to the same bound."""
+    monkeypatch.setattr(trunc, "_GRAM_MAX", 16)
+    shape = (600, 300)
+    a = rng.standard_normal(shape).astype(np.float32)  # full rank
+    if side == "left":
+        op, kw = operands.Matrix(a.T), {}             # short side 300 (> one 256 block)
+    else:
+        op, kw = operands.Rows(a.reshape(20, 30, 300), 2), {"side": "right", "keep_c": True}
+    rel = 0.05 ** 2
+    tr = trunc.truncate(op, None, rel, None, np.dtype(np.float32), None, "test", **kw)
+    assert tr.method.startswith("gram"), tr.method
+    full = float(np.sum(a.astype(np.float64) ** 2))
+    assert tr.discarded <= rel * full * (1 + 1e-4)
+    approx = tr.basis @ tr.coef if side == "left" else tr.coef @ tr.basis.T
+    truth = float(np.sum(((a.T if side == "left" else a).astype(np.float64) - approx) ** 2))
+    assert truth == pytest.approx(tr.discarded, rel=1e-2, abs=1e-3 * full * rel)
+    # without room for the Gram it carries on (and the range finder's own plan decides)
+    monkeypatch.setattr(trunc, "_fits", lambda nbytes: False)
+    tr2 = trunc.truncate(op, None, rel, None, np.dtype(np.float32), None, "test", **kw)
+    assert tr2.method.startswith("rand") and tr2.discarded <= rel * full * (1 + 1e-4)
+
+
+def test_range_finder_keeps_a_low_rank_side(rng, monkeypatch):
+    monkeypatch.setattr(trunc, "_GRAM_MAX", 16)
+    low = (rng.standard_normal((600, 12)) @ rng.standard_normal((12, 300))).astype(np.float32)
+    tr = trunc.truncate(operands.Matrix(low.T), None, 1e-4, None, np.dtype(np.float32), None,
+                        "test")
+    assert tr.method.startswith("rand") and tr.rank == 12
 
 
 def test_rounding_a_float16_tt_keeps_its_storage_error_in_the_bound(rng):

@@ -9,7 +9,10 @@
   rank selection from a tail budget.
 - :mod:`~ttcore.linalg.truncation`: the one truncation ladder - the smallest rank whose
   *measured* discarded energy fits a budget - for either side of a matrix (``M ~ U C`` or
-  ``M ~ C V^T``), by Gram + eigh, a randomized range finder or an exact SVD.
+  ``M ~ C V^T``), by Gram + eigh, a randomized range finder or an exact SVD; its value type
+  is :class:`~ttcore.linalg.truncated.Truncation`.
+- :mod:`~ttcore.linalg.randomized`: the adaptive randomized range finder for a short side
+  too large for a Gram, which gives way to the Gram when the rank turns out near full.
 """
 
 from .norms import relative_difference, sq_diff, sq_norm

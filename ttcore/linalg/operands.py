@@ -10,14 +10,17 @@ full-size float copy and a mode order is applied by a strided view.
 from __future__ import annotations
 
 from collections.abc import Callable, Iterator
+from typing import Any
 
 import numpy as np
 import scipy.linalg
 import scipy.linalg.blas as blas
 
+from .norms import sq_norm
+
 __all__ = ["BLOCK_ELEMS", "BYTE_CHUNK", "Matrix", "Rows", "Transposed", "block_elems",
-           "byte_gram_add", "compact_columns", "is_bytes", "orthonormalize", "symmetrize_upper",
-           "syrk_add"]
+           "byte_gram_add", "compact_columns", "is_bytes", "orthonormalize", "residual_energy",
+           "symmetrize_upper", "syrk_add"]
 
 #: Elements of one converted input block (float32: 32 MiB).
 BLOCK_ELEMS = 1 << 23
@@ -363,3 +366,22 @@ def symmetrize_upper(g: np.ndarray) -> np.ndarray:
 
 
 _BAND = 256
+
+
+def residual_energy(mat: Any, u: np.ndarray, c: np.ndarray, gdtype: np.dtype,
+                    wide: bool) -> float | None:
+    """``||M - U C||_F^2`` block by block, accumulated in float64 (no cancellation).
+
+    Only for a :class:`~ttcore.linalg.operands.Matrix` (``M ~ U C``); ``None`` for the
+    other operators, whose callers keep the norm-difference measurement.
+    """
+    if type(mat) is not Matrix:
+        return None
+    total = 0.0
+    if wide:
+        for a, b, blk in mat.col_blocks(gdtype):
+            total += sq_norm(blk - u @ c[:, a:b])
+    else:
+        for a, b, blk in mat.row_blocks(gdtype):
+            total += sq_norm(blk - u[a:b] @ c)
+    return total

@@ -26,11 +26,13 @@ from typing import Any, Literal
 import numpy as np
 import scipy.linalg
 
-from .._validate import check_memory
+from .._validate import InsufficientMemoryError, check_memory
 from ..progress import ProgressCallback, report
 from . import operands
 from .eig import eigh_desc, select_rank
 from .norms import sq_norm
+from .randomized import GramCheaper, range_finder
+from .truncated import Truncation
 from .operands import (
     Matrix,
     Rows,
@@ -39,6 +41,7 @@ from .operands import (
     compact_columns,
     is_bytes,
     orthonormalize,
+    residual_energy,
     symmetrize_upper,
     syrk_add,
 )
@@ -57,42 +60,6 @@ _GRAM32_MIN_BUDGET = 1e-4
 _GRAM64_MIN_BUDGET = 1e-11
 #: Short sides above this use the randomized range finder instead of a Gram matrix.
 _GRAM_MAX = 8192
-
-
-class Truncation:
-    """One truncated factorisation.
-
-    ``side="left"``: ``M ~ basis @ coef`` (``basis`` ``m x r`` orthonormal, ``coef``
-    ``r x n``). ``side="right"``: ``M ~ coef @ basis.T`` (``basis`` ``n x r`` orthonormal,
-    ``coef`` ``m x r``; ``0 x r`` when not kept).
-
-    Attributes
-    ----------
-    norm2
-        ``||M||^2`` (float64).
-    kept
-        ``||M||^2`` minus the measured discarded energy.
-    discarded
-        The measured discarded energy.
-    c_norm2
-        ``||coef||^2`` of the coefficients as returned (what a next step measures against).
-    capped
-        Whether ``max_rank`` bound and the budget was missed.
-    method
-        ``"gram32"``/``"gram64"`` (+ ``"r"``: randomized partial eigensolver),
-        ``"rand32"``/``"rand64"`` (range finder), ``"svd64"``; ``"-fallback"`` appended
-        after a LAPACK failure.
-    """
-
-    def __init__(self, basis: np.ndarray, coef: np.ndarray, norm2: float, kept: float,
-                 capped: bool, method: str, c_norm2: float) -> None:
-        self.basis, self.coef, self.capped, self.method = basis, coef, capped, method
-        self.norm2, self.kept, self.c_norm2 = norm2, kept, c_norm2
-        self.discarded = max(0.0, norm2 - kept)
-
-    @property
-    def rank(self) -> int:
-        return int(self.basis.shape[1])
 
 
 def truncate(op: Any, norm2: float | None, rel: float, max_rank: int | None, dtype: np.dtype,
@@ -238,6 +205,26 @@ def _method(gdtype: np.dtype, partial: bool) -> str:
 # ---- M ~ U C ---------------------------------------------------------------------------
 
 
+def _fits(nbytes: int) -> bool:
+    """Whether :func:`check_memory` would let a job of ``nbytes`` run."""
+    try:
+        check_memory(int(nbytes), "a Gram")
+    except InsufficientMemoryError:
+        return False
+    return True
+
+
+def _left_work(shape: tuple[int, int], gdtype: np.dtype, dtype: np.dtype,
+               max_rank: int | None) -> int:
+    """Bytes of :func:`_left`'s Gram path: the Gram (float64 accumulation when small),
+    eigh copy + vectors + workspace, the blocks, the output (at most ``M``)."""
+    m, n = shape
+    s, isz = min(m, n), gdtype.itemsize
+    return (s * s * (8 + 4 * isz) + s * min(s, n if m <= n else m) * isz
+            + 2 * operands.block_elems(m * n) * isz + min(s, max_rank or s) * max(m, n)
+            * dtype.itemsize)
+
+
 def _left(mat: Matrix, norm2: float | None, rel: float, max_rank: int | None, dtype: np.dtype,
           progress: ProgressCallback | None, label: str, fixed_rank: bool = False
           ) -> Truncation:
@@ -248,13 +235,13 @@ def _left(mat: Matrix, norm2: float | None, rel: float, max_rank: int | None, dt
     if gdtype is None:
         return _svd(mat, rel, max_rank, dtype, progress, label, "left")
     if s > _GRAM_MAX:
-        return _rand(mat, norm2, rel, max_rank, dtype, gdtype, progress, label)
-    itemsize = gdtype.itemsize
-    # Gram (float64 accumulation when small), eigh copy + vectors + workspace, output <= M
-    work = s * s * (8 + 4 * itemsize) + s * min(s, n if m <= n else m) * itemsize
-    work += 2 * operands.block_elems(m * n) * itemsize + min(s, max_rank or s) * max(m, n) \
-        * dtype.itemsize
-    check_memory(int(work), f"{label} (Gram {s} x {s})")
+        try:
+            return range_finder(mat, norm2, rel, max_rank, dtype, gdtype, progress, label,
+                                gram_fallback=lambda: _fits(_left_work(mat.shape, gdtype,
+                                                                       dtype, max_rank)))
+        except GramCheaper:
+            pass
+    check_memory(_left_work(mat.shape, gdtype, dtype, max_rank), f"{label} (Gram {s} x {s})")
     wide = m <= n
     acc = np.float64 if s * s * 8 <= (64 << 20) else gdtype
     gram, norm2 = _gram(mat.col_blocks(gdtype) if wide else mat.row_blocks(gdtype), s, acc,
@@ -308,7 +295,7 @@ def _left(mat: Matrix, norm2: float | None, rel: float, max_rank: int | None, dt
         elif gdtype == np.float32:
             # ||M||^2 - ||C||^2 cancels, and float32 leaves an uncertainty of up to a few
             # per cent of a small budget: measure ||M - U C||^2 itself (one more pass)
-            resid = _residual_energy(mat, u, c, gdtype, wide)
+            resid = residual_energy(mat, u, c, gdtype, wide)
             if resid is not None:
                 kept = norm2 - resid
         return (u, c), kept
@@ -325,29 +312,37 @@ def _left(mat: Matrix, norm2: float | None, rel: float, max_rank: int | None, dt
 # ---- M ~ C V^T -------------------------------------------------------------------------
 
 
+def _right_work(shape: tuple[int, int], gdtype: np.dtype, dtype: np.dtype,
+                max_rank: int | None, keep_c: bool) -> int:
+    """Bytes of :func:`_right`'s Gram path (the Gram, eigh, the blocks, a kept ``C``)."""
+    m, n = shape
+    s, isz = min(m, n), gdtype.itemsize
+    work = s * s * (8 + 4 * isz) + 2 * operands.block_elems(m * n) * isz
+    return work + (m * min(s, max_rank or s) * (isz + dtype.itemsize) if keep_c else 0)
+
+
 def _right(op: Rows, norm2: float | None, rel: float, max_rank: int | None, dtype: np.dtype,
            progress: ProgressCallback | None, label: str, keep_c: bool,
-           last: bool) -> Truncation:
+           last: bool, force_gram: bool = False) -> Truncation:
     """``M ~ C V^T``: Gram of the columns for a tall ``M`` (the usual case of a right-to-left
     sweep); a wide ``M`` goes through the left truncation and a QR of ``C^T``; too large a
-    short side, through the randomized range finder on ``M^T``."""
+    short side, through the randomized range finder on ``M^T`` (``force_gram``: the Gram
+    regardless, when the range finder has given up)."""
     m, n = op.shape
     s = min(m, n)
     gdtype = _gram_dtype(dtype, rel, float32_ok=keep_c)
     if gdtype is None:
         return _svd(op, rel, max_rank, dtype, progress, label, "right")
-    if n > m or s > _GRAM_MAX:
-        return _right_by_left(op, norm2, rel, max_rank, dtype, gdtype, progress, label, last)
-    itemsize = gdtype.itemsize
+    if n > m or (s > _GRAM_MAX and not force_gram):
+        return _right_by_left(op, norm2, rel, max_rank, dtype, gdtype, progress, label,
+                              keep_c, last)
     # a kept C is measured on its own, so the Gram only proposes V: summed in the compute dtype
     # in place (float32: syrk_add's in-place ssyrk), upcast afterwards for the float64 step of
     # the eigensolver when small enough (error at the corduroy's ranks unchanged, +2.7e-6
     # relative to the exact truncations' against +2.4e-6 with a float64 sum)
     acc = np.float64 if not keep_c else gdtype
-    work = s * s * (8 + 4 * itemsize) + 2 * operands.block_elems(m * n) * itemsize
-    if keep_c:
-        work += m * min(s, max_rank or s) * (itemsize + dtype.itemsize)
-    check_memory(int(work), f"{label} (Gram {s} x {s})")
+    check_memory(_right_work(op.shape, gdtype, dtype, max_rank, keep_c),
+                 f"{label} (Gram {s} x {s})")
     # the first step of a uint8 input keeps only V, judged on the float64 Gram: summed exactly
     exact = not keep_c and op.right is None and is_bytes(op.tensor.dtype)
     gram, norm2 = _gram(op.row_blocks(np.dtype(np.float32) if exact else gdtype), s, acc, True,
@@ -411,9 +406,10 @@ def _right(op: Rows, norm2: float | None, rel: float, max_rank: int | None, dtyp
 
 def _right_by_left(op: Rows, norm2: float | None, rel: float, max_rank: int | None,
                    dtype: np.dtype, gdtype: np.dtype, progress: ProgressCallback | None,
-                   label: str, last: bool) -> Truncation:
+                   label: str, keep_c: bool, last: bool) -> Truncation:
     """A right truncation of a wide ``M`` (``M ~ U B``, ``B^T = Q R``, so ``M ~ (U R^T) Q^T``)
-    or of one too large for a Gram (the range finder on ``M^T``)."""
+    or of one too large for a Gram (the range finder on ``M^T``, or the Gram after all
+    once the range finder finds the rank near full)."""
     m, n = op.shape
     if n > m:
         tr = truncate(Matrix(op.dense(dtype)), norm2, rel, max_rank, dtype, progress, label)
@@ -426,7 +422,13 @@ def _right_by_left(op: Rows, norm2: float | None, rel: float, max_rank: int | No
                           sq_norm(c))
     if norm2 is None:
         norm2 = sum(sq_norm(b) for _, _, b in op.row_blocks(gdtype))
-    tr = _rand(Transposed(op), norm2, rel, max_rank, dtype, gdtype, progress, label)
+    try:
+        tr = range_finder(Transposed(op), norm2, rel, max_rank, dtype, gdtype, progress, label,
+                          gram_fallback=lambda: _fits(_right_work(op.shape, gdtype, dtype,
+                                                                  max_rank, keep_c)))
+    except GramCheaper:
+        return _right(op, norm2, rel, max_rank, dtype, progress, label, keep_c, last,
+                      force_gram=True)
     return Truncation(tr.basis, np.ascontiguousarray(tr.coef.T), tr.norm2, tr.kept, tr.capped,
                       tr.method, sq_norm(tr.coef))
 
@@ -452,115 +454,6 @@ def _svd(op: Any, rel: float, max_rank: int | None, dtype: np.dtype,
     tail = float(np.sum(sv[r:].astype(np.float64) ** 2))
     return Truncation(basis.astype(dtype), coef, norm2, max(0.0, norm2 - tail),
                       capped and tail > allowance, "svd64", sq_norm(coef))
-
-
-# ---- the randomized range finder ---------------------------------------------------------
-
-
-def _residual_energy(mat: Any, u: np.ndarray, c: np.ndarray, gdtype: np.dtype,
-                     wide: bool) -> float | None:
-    """``||M - U C||_F^2`` block by block, accumulated in float64 (no cancellation).
-
-    Only for a :class:`~ttcore.linalg.operands.Matrix` (``M ~ U C``); ``None`` for the
-    other operators, whose callers keep the norm-difference measurement.
-    """
-    if type(mat) is not Matrix:
-        return None
-    total = 0.0
-    if wide:
-        for a, b, blk in mat.col_blocks(gdtype):
-            total += sq_norm(blk - u @ c[:, a:b])
-    else:
-        for a, b, blk in mat.row_blocks(gdtype):
-            total += sq_norm(blk - u[a:b] @ c)
-    return total
-
-
-def _orth_against(y: np.ndarray, q: np.ndarray | None) -> np.ndarray:
-    """Orthonormal basis of ``y`` after removing its part in ``range(q)`` (twice, for stability)."""
-    if q is not None and q.shape[1]:
-        for _ in range(2):
-            y = y - q @ (q.T @ y)
-    return np.linalg.qr(y)[0]
-
-
-def _rand(mat: Any, norm2: float | None, rel: float, max_rank: int | None,
-                   dtype: np.dtype, gdtype: np.dtype, progress: ProgressCallback | None,
-                   label: str, power: int = 1, block: int = 256) -> Truncation:
-    """Adaptive randomized range finder (blocked QB with an exact error indicator).
-
-    Builds an orthonormal ``Q`` block by block (Gaussian test matrix, ``power``
-    subspace iterations, re-orthogonalised against the previous blocks) until
-    ``||M||^2 - ||Q^T M||^2`` - the energy outside ``range(Q)``, exact because
-    ``Q`` is orthonormal - is at most half the budget, then truncates
-    ``B = Q^T M`` optimally with a small SVD. The discarded energy is
-    ``(||M||^2 - ||B||^2) + sum of the dropped singular values of B squared``:
-    both terms are measured, neither is estimated. Used when the short side is
-    too large for a Gram matrix (the full-size BTF's second unfolding).
-    """
-    m, n = mat.shape
-    s = min(m, n)
-    k_cap = s if max_rank is None else min(s, max_rank + max(16, max_rank // 10))
-    def plan(k: int, step: int) -> None:
-        # Q and B at rank k + step, the new block's temporaries, the final SVD of B
-        kk = k + step
-        work = gdtype.itemsize * (kk * (m + n) * 2 + 4 * step * (m + n) + kk * kk
-                                  + 2 * operands.block_elems(m * n))
-        check_memory(int(work), f"{label} (randomized range finder, rank {kk})")
-    if norm2 is None:
-        norm2 = sum(sq_norm(blk) for _, _, blk in mat.col_blocks(gdtype))
-    allowance = rel * norm2
-    rng = np.random.default_rng(0x5EED)
-    q: np.ndarray | None = None
-    b_rows: list[np.ndarray] = []
-    captured = 0.0
-    step = min(block, k_cap)
-
-    def tick() -> None:
-        k_now = 0 if q is None else q.shape[1]
-        report(progress, 0.9 * min(1.0, k_now / max(1, k_cap)), f"{label}: range finder, "
-               f"rank {k_now}")
-
-    while True:
-        plan(0 if q is None else q.shape[1], step)  # refused before it allocates
-        y = mat.matmul(rng.standard_normal((n, step)).astype(gdtype), tick)
-        for _ in range(power):
-            y = _orth_against(y, q)
-            y = mat.matmul(_orth_against(mat.rmatmul(y, tick), None), tick)
-        qi = _orth_against(y, q)
-        bi = mat.rmatmul(qi, tick).T  # Q_i^T M
-        q = qi if q is None else np.hstack([q, qi])
-        b_rows.append(bi)
-        captured += sq_norm(bi)
-        k = q.shape[1]
-        outside = max(0.0, norm2 - captured)
-        log.debug("%s: range finder rank %d, energy outside %.3g (budget %.3g)", label, k,
-                  outside, allowance)
-        if outside <= 0.5 * allowance or k >= k_cap:
-            break
-        step = min(k_cap - k, 2 * step)
-    bmat = np.vstack(b_rows)
-    del b_rows
-    ub, sb, vbt = scipy.linalg.svd(bmat, full_matrices=False, check_finite=False)
-    del bmat
-    sb2 = sb.astype(np.float64) ** 2
-    outside = max(0.0, norm2 - captured)
-    tails = outside + (np.sum(sb2) - np.cumsum(sb2))  # discarded at rank 1, 2, ...
-    fits = np.flatnonzero(tails <= allowance)
-    r = int(fits[0]) + 1 if fits.size else len(sb)
-    capped = False
-    if max_rank is not None and r > max_rank:
-        r, capped = max_rank, True
-    u = orthonormalize(q @ ub[:, :r]) if gdtype == np.float32 else q @ ub[:, :r]
-    c = (sb[:r, None] * vbt[:r]).astype(dtype)
-    u = np.ascontiguousarray(u, dtype=dtype)
-    discarded = float(outside + np.sum(sb2[r:]))
-    if gdtype == np.float32:  # norm2 - captured cancels: measure the residual itself
-        resid = _residual_energy(mat, u, c, gdtype, wide=True)
-        discarded = discarded if resid is None else resid
-    report(progress, 1.0, f"{label}: rank {r}")
-    return Truncation(u, c, norm2, max(0.0, norm2 - discarded), capped and discarded > allowance,
-                      "rand32" if gdtype == np.float32 else "rand64", sq_norm(c))
 
 
 def _dense_svd(mat: Any, progress: ProgressCallback | None, label: str
