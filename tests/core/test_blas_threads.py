@@ -81,3 +81,24 @@ def test_small_jobs_take_one_thread_without_probing(monkeypatch):
 def test_bad_thread_counts_are_refused(bad):
     with pytest.raises(ValueError, match="threads must be"):
         tt_svd(np.ones((3, 4)), 0.1, threads=bad)
+
+
+def test_the_loaded_libraries_are_scanned_once(monkeypatch):
+    """Limits reuse one controller: a threadpool_limits per job rescanned every loaded
+    library (0.8 MB and milliseconds once Qt and VTK are loaded)."""
+    made = []
+
+    class Counting(threads.ThreadpoolController):
+        def __init__(self) -> None:
+            made.append(1)
+            super().__init__()
+
+    monkeypatch.setattr(threads, "ThreadpoolController", Counting)
+    monkeypatch.setattr(threads, "_CONTROLLER", None)
+    before = _blas_counts()
+    for n in (1, 2, 1):
+        with threads.blas_threads(n) as got:
+            assert got == n and _blas_counts() == {n}
+        assert _blas_counts() == before
+    threads.configured_threads()
+    assert made == [1]

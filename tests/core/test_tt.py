@@ -515,7 +515,9 @@ def test_uint8_input_is_never_copied_to_float32_in_full(rng, monkeypatch):
     a = (smooth_tensor(rng, (5, 80, 6, 10, 10)) * 40 + 100).clip(0, 255).astype(np.uint8)
     f32 = a.size * 4
     tracemalloc.start()
-    tt = tt_svd(a, 0.05, order=(1, 0, 2, 3, 4))
+    # threads=None: the arrays of the algorithm only (no BLAS thread control, whose one-time
+    # scan of the loaded libraries is 0.8 MB once an earlier test has loaded Qt and VTK)
+    tt = tt_svd(a, 0.05, order=(1, 0, 2, 3, 4), threads=None)
     peak = tracemalloc.get_traced_memory()[1]
     tracemalloc.stop()
     # blocks are converted one at a time; the first projection C1 (R1 x 3000) is small
@@ -695,7 +697,7 @@ def test_right_sweep_never_stores_the_first_projection(rng, monkeypatch):
     a = btf_like(rng, (40, 30, 3, 10, 12))
     f32 = a.size * 4
     tracemalloc.start()
-    tt = tt_svd(a, 0.05, order=(1, 0, 2, 3, 4), sweep="right")
+    tt = tt_svd(a, 0.05, order=(1, 0, 2, 3, 4), sweep="right", threads=None)  # see above
     peak = tracemalloc.get_traced_memory()[1]
     tracemalloc.stop()
     first_projection = a.size // 12 * tt.ranks[-1] * 4

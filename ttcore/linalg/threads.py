@@ -21,10 +21,10 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from typing import Literal
 
-from threadpoolctl import threadpool_info, threadpool_limits
+from threadpoolctl import ThreadpoolController
 
 __all__ = ["PROBE_MIN_VALUES", "BlasThreads", "auto_threads", "blas_threads", "busy_elsewhere",
-           "check_threads", "configured_threads", "resolve", "usable_cores"]
+           "check_threads", "configured_threads", "controller", "resolve", "usable_cores"]
 
 #: ``"auto"`` (the policy of this module), a positive count, or ``None`` (BLAS as configured).
 BlasThreads = int | Literal["auto"] | None
@@ -34,6 +34,23 @@ SAMPLE_SECONDS = 0.05
 #: Jobs on fewer values than this run on one BLAS thread without probing: their products are
 #: too small for threads to pay, and the probe would cost a large part of the job.
 PROBE_MIN_VALUES = 1 << 24
+
+
+_CONTROLLER: ThreadpoolController | None = None
+
+
+def controller() -> ThreadpoolController:
+    """This process's threadpoolctl controller, made once.
+
+    Each ``threadpool_limits``/``threadpool_info`` call scans every loaded shared library
+    again: 0.12 MB of allocations with numpy and scipy alone, 0.8 MB and milliseconds
+    once Qt and VTK are loaded (the desktop app). The BLAS libraries are loaded with
+    numpy and scipy, before ttcore's first job, so one scan sees them all.
+    """
+    global _CONTROLLER
+    if _CONTROLLER is None:
+        _CONTROLLER = ThreadpoolController()
+    return _CONTROLLER
 
 
 def usable_cores() -> int:
@@ -70,7 +87,7 @@ def busy_elsewhere(sample: float = SAMPLE_SECONDS) -> float:
 def configured_threads() -> int:
     """The BLAS thread count as configured now (the largest over the loaded BLAS libraries;
     the usable cores when threadpoolctl finds none)."""
-    counts = [d["num_threads"] for d in threadpool_info() if d.get("user_api") == "blas"]
+    counts = [d["num_threads"] for d in controller().info() if d.get("user_api") == "blas"]
     return max(counts) if counts else usable_cores()
 
 
@@ -113,5 +130,5 @@ def blas_threads(threads: BlasThreads, values: int | None = None) -> Iterator[in
     if n is None:
         yield None
         return
-    with threadpool_limits(limits=n, user_api="blas"):
+    with controller().limit(limits=n, user_api="blas"):
         yield n
