@@ -314,11 +314,20 @@ def _left(mat: Matrix, norm2: float | None, rel: float, max_rank: int | None, dt
 
 def _right_work(shape: tuple[int, int], gdtype: np.dtype, dtype: np.dtype,
                 max_rank: int | None, keep_c: bool) -> int:
-    """Bytes of :func:`_right`'s Gram path (the Gram, eigh, the blocks, a kept ``C``)."""
+    """Bytes of :func:`_right`'s Gram path: the Gram as summed (float64 unless a kept ``C``
+    sums it in the compute dtype, plus a float64 copy when small), the eigensolver's vectors
+    and workspace (``3 s^2`` values), the float64 ``V``, the blocks and a kept ``C`` (once
+    more when cast to ``dtype``), each at the largest rank possible."""
     m, n = shape
     s, isz = min(m, n), gdtype.itemsize
-    work = s * s * (8 + 4 * isz) + 2 * operands.block_elems(m * n) * isz
-    return work + (m * min(s, max_rank or s) * (isz + dtype.itemsize) if keep_c else 0)
+    r = min(s, max_rank or s)
+    acc = isz if keep_c else 8
+    work = s * s * (acc + 3 * isz) + 8 * s * r + 2 * operands.block_elems(m * n) * isz
+    if keep_c and s * s * 8 <= (64 << 20):
+        work += s * s * 8
+    if keep_c:
+        work += m * r * (isz + (dtype.itemsize if dtype != gdtype else 0))
+    return work
 
 
 def _right(op: Rows, norm2: float | None, rel: float, max_rank: int | None, dtype: np.dtype,
