@@ -311,7 +311,9 @@ def render(obj: dict[str, Any], charts: list[str], sweeps: dict[str, Any] | None
          "BTF. The full-size run (`ttbtf bench table1`, no `--size`) is still to be done; "
          "absolute sizes, times and ranks do not carry over, ratios only roughly.\n"),
         (f"> **Unfinished.** This run covers {', '.join(r['material'] for r in results)} "
-         "so far; the commands below were stopped before the other materials.\n"
+         "so far" + (f"; {', '.join(obj['missing'])} still to be run (see the notes at the "
+                     "end)" if obj.get("missing") else "; the commands below were stopped "
+                     "before the other materials") + ".\n"
          if obj.get("unfinished") else ""),
         "Produced by:",
         "",
@@ -325,9 +327,9 @@ def render(obj: dict[str, Any], charts: list[str], sweeps: dict[str, Any] | None
         f"numpy {m['numpy']} ({m.get('blas', '?')}, threads "
         f"{m.get('blas_threads') or 'default'}), scipy {m['scipy']}, ttbtf {m['ttbtf']}. "
         + (f"The run took {obj['seconds'] / 60:.1f} min." if obj.get("parts", 1) == 1 else
-         f"The run was split into {obj['parts']} commands run side by side (separated by "
-         f"`;` above); they took {obj['seconds'] / 60:.1f} min wall time, "
-         f"{obj['seconds_total'] / 60:.1f} min in all."),
+         f"The run was split into {obj['parts']} commands (one line each above); they "
+         f"took {obj['seconds_total'] / 60:.1f} min in all, the longest "
+         f"{obj['seconds'] / 60:.1f} min."),
         "",
         "## Method",
         "",
@@ -415,8 +417,27 @@ def merge(parts: list[dict[str, Any]]) -> dict[str, Any]:
             "sweeps": {k: v for p in parts for k, v in p["sweeps"].items()},
             "machine": machine, "seconds": max(p["seconds"] for p in parts),
             "seconds_total": sum(p["seconds"] for p in parts), "parts": len(parts),
-            "unfinished": any(p.get("unfinished") for p in parts),
+            "unfinished": bool(_missing(parts, names)),
+            "missing": [m for m in _missing(parts, names) if m != "?"],
             "markdown": t1.to_markdown(results)}
+
+
+def _missing(parts: list[dict[str, Any]], names: list[str]) -> list[str]:
+    """Materials an unfinished part was asked for (its ``--materials``) that no part has.
+
+    A command stopped part-way whose remaining materials were run by later commands leaves
+    nothing missing; one whose material list cannot be read counts as missing something.
+    """
+    missing: list[str] = []
+    for p in parts:
+        if not p.get("unfinished"):
+            continue
+        words = p["command"].split()
+        if "--materials" not in words[:-1]:
+            return ["?"]
+        asked = words[words.index("--materials") + 1].split(",")
+        missing += [m for m in asked if m not in names and m not in missing]
+    return missing
 
 
 def write_merged(obj: dict[str, Any], out: Path) -> None:
