@@ -565,7 +565,7 @@ def _fake_limit(limit: int, *also: str):
 @pytest.mark.parametrize("side", ["left", "right"])
 def test_range_finder_gives_way_to_the_gram_near_full_rank(rng, monkeypatch, side):
     """A short side above the Gram limit whose rank turns out near full: the range finder
-    stops at a sixth of it (a 2048-rank range finder on a full-size step needed 19.7 GiB
+    stops at a sixth of it (a rank-7936 range finder on a full-size step needed 19.7 GiB
     where a Gram of the same side fits) and the Gram answers, to the same bound."""
     monkeypatch.setattr(trunc, "_GRAM_MAX", 16)
     shape = (600, 300)

@@ -10,6 +10,7 @@ Gram pass costs less than the range finder's further passes.
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -48,7 +49,7 @@ GIVE_UP_FRACTION = 1 / 6
 def range_finder(mat: Any, norm2: float | None, rel: float, max_rank: int | None,
                  dtype: np.dtype, gdtype: np.dtype, progress: ProgressCallback | None,
                  label: str, power: int = 1, block: int = 256,
-                 gram_fallback: Any = None) -> Truncation:
+                 gram_fallback: Callable[[], bool] | None = None) -> Truncation:
     """Adaptive randomized range finder (blocked QB with an exact error indicator).
 
     Builds an orthonormal ``Q`` block by block (Gaussian test matrix, ``power``

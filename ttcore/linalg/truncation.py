@@ -332,19 +332,29 @@ def _right_work(shape: tuple[int, int], gdtype: np.dtype, dtype: np.dtype,
 
 def _right(op: Rows, norm2: float | None, rel: float, max_rank: int | None, dtype: np.dtype,
            progress: ProgressCallback | None, label: str, keep_c: bool,
-           last: bool, force_gram: bool = False) -> Truncation:
+           last: bool) -> Truncation:
     """``M ~ C V^T``: Gram of the columns for a tall ``M`` (the usual case of a right-to-left
     sweep); a wide ``M`` goes through the left truncation and a QR of ``C^T``; too large a
-    short side, through the randomized range finder on ``M^T`` (``force_gram``: the Gram
-    regardless, when the range finder has given up)."""
+    short side, through the randomized range finder on ``M^T`` - or the Gram after all once
+    the range finder finds the rank near full."""
     m, n = op.shape
     s = min(m, n)
     gdtype = _gram_dtype(dtype, rel, float32_ok=keep_c)
     if gdtype is None:
         return _svd(op, rel, max_rank, dtype, progress, label, "right")
-    if n > m or (s > _GRAM_MAX and not force_gram):
-        return _right_by_left(op, norm2, rel, max_rank, dtype, gdtype, progress, label,
-                              keep_c, last)
+    if n > m:
+        return _right_by_left(op, norm2, rel, max_rank, dtype, progress, label, last)
+    if s > _GRAM_MAX:
+        if norm2 is None:
+            norm2 = sum(sq_norm(b) for _, _, b in op.row_blocks(gdtype))
+        try:
+            tr = range_finder(Transposed(op), norm2, rel, max_rank, dtype, gdtype, progress,
+                              label, gram_fallback=lambda: _fits(_right_work(
+                                  op.shape, gdtype, dtype, max_rank, keep_c)))
+            return Truncation(tr.basis, np.ascontiguousarray(tr.coef.T), tr.norm2, tr.kept,
+                              tr.capped, tr.method, sq_norm(tr.coef))
+        except GramCheaper:
+            pass
     # a kept C is measured on its own, so the Gram only proposes V: summed in the compute dtype
     # in place (float32: syrk_add's in-place ssyrk), upcast afterwards for the float64 step of
     # the eigensolver when small enough (error at the corduroy's ranks unchanged, +2.7e-6
@@ -414,32 +424,18 @@ def _right(op: Rows, norm2: float | None, rel: float, max_rank: int | None, dtyp
 
 
 def _right_by_left(op: Rows, norm2: float | None, rel: float, max_rank: int | None,
-                   dtype: np.dtype, gdtype: np.dtype, progress: ProgressCallback | None,
-                   label: str, keep_c: bool, last: bool) -> Truncation:
-    """A right truncation of a wide ``M`` (``M ~ U B``, ``B^T = Q R``, so ``M ~ (U R^T) Q^T``)
-    or of one too large for a Gram (the range finder on ``M^T``, or the Gram after all
-    once the range finder finds the rank near full)."""
-    m, n = op.shape
-    if n > m:
-        tr = truncate(Matrix(op.dense(dtype)), norm2, rel, max_rank, dtype, progress, label)
-        if last:  # the last step needs no orthonormal right factor: cores U and B
-            return Truncation(tr.coef.T, tr.basis, tr.norm2, tr.kept, tr.capped, tr.method,
-                              tr.c_norm2)
-        q, rr = np.linalg.qr(tr.coef.T.astype(np.float64))
-        c = (tr.basis.astype(np.float64) @ rr.T).astype(dtype)
-        return Truncation(q.astype(dtype), c, tr.norm2, tr.kept, tr.capped, tr.method,
-                          sq_norm(c))
-    if norm2 is None:
-        norm2 = sum(sq_norm(b) for _, _, b in op.row_blocks(gdtype))
-    try:
-        tr = range_finder(Transposed(op), norm2, rel, max_rank, dtype, gdtype, progress, label,
-                          gram_fallback=lambda: _fits(_right_work(op.shape, gdtype, dtype,
-                                                                  max_rank, keep_c)))
-    except GramCheaper:
-        return _right(op, norm2, rel, max_rank, dtype, progress, label, keep_c, last,
-                      force_gram=True)
-    return Truncation(tr.basis, np.ascontiguousarray(tr.coef.T), tr.norm2, tr.kept, tr.capped,
-                      tr.method, sq_norm(tr.coef))
+                   dtype: np.dtype, progress: ProgressCallback | None, label: str,
+                   last: bool) -> Truncation:
+    """A right truncation of a wide ``M``: ``M ~ U B``, ``B^T = Q R``, so
+    ``M ~ (U R^T) Q^T``."""
+    tr = truncate(Matrix(op.dense(dtype)), norm2, rel, max_rank, dtype, progress, label)
+    if last:  # the last step needs no orthonormal right factor: cores U and B
+        return Truncation(tr.coef.T, tr.basis, tr.norm2, tr.kept, tr.capped, tr.method,
+                          tr.c_norm2)
+    q, rr = np.linalg.qr(tr.coef.T.astype(np.float64))
+    c = (tr.basis.astype(np.float64) @ rr.T).astype(dtype)
+    return Truncation(q.astype(dtype), c, tr.norm2, tr.kept, tr.capped, tr.method,
+                      sq_norm(c))
 
 
 # ---- exact SVD -----------------------------------------------------------------------------
