@@ -409,6 +409,7 @@ def merge(parts: list[dict[str, Any]]) -> dict[str, Any]:
     if len(set(names)) != len(names):
         raise ValueError(f"a material appears in more than one run: {names}")
     results = [r for p in parts for r in p["results"]]
+    missing = _missing(parts, names)
     loads = [p["machine"].get("load_average") for p in parts]
     machine = dict(parts[-1]["machine"], load_average=max(
         (tuple(a) for a in loads if a), default=None))
@@ -417,8 +418,8 @@ def merge(parts: list[dict[str, Any]]) -> dict[str, Any]:
             "sweeps": {k: v for p in parts for k, v in p["sweeps"].items()},
             "machine": machine, "seconds": max(p["seconds"] for p in parts),
             "seconds_total": sum(p["seconds"] for p in parts), "parts": len(parts),
-            "unfinished": bool(_missing(parts, names)),
-            "missing": [m for m in _missing(parts, names) if m != "?"],
+            "unfinished": bool(missing),
+            "missing": [m for m in missing if m != "?"],
             "markdown": t1.to_markdown(results)}
 
 

@@ -301,14 +301,18 @@ def _swept_names() -> list[str]:
 
 def _sweep_methods(spec: str | None) -> list[str] | None:
     """``--sweep-methods`` as method names (None: all), each checked before any work."""
+    from ttcore.bench.table1 import swept_methods
+
     if spec is None:
         return None
     names = [n.strip() for n in spec.split(",") if n.strip()]
-    valid = _swept_names()
-    bad = [n for n in names if n not in valid]
-    if not names or bad:
-        what = f"{bad[0]!r} is not a method with a sweep" if bad else "no method named"
-        raise UsageError(f"--sweep-methods: {what}; choose from {', '.join(valid)}")
+    if not names:
+        raise UsageError(f"--sweep-methods: no method named; choose from "
+                         f"{', '.join(_swept_names())}")
+    try:
+        swept_methods(names)
+    except ValueError as e:
+        raise UsageError(f"--sweep-methods: {e}") from None
     return names
 
 

@@ -239,9 +239,7 @@ def sweep(btf: BTF, eps: Sequence[float] | None = None, ratios: Sequence[float] 
         method in listing order, sorted by size within a method.
     """
     out: list[dict[str, Any]] = []
-    swept = [m for m in methods.all_methods() if m.sweep is not None]
-    if only is not None:
-        swept = [_sweepable(name, swept) for name in dict.fromkeys(only)]
+    swept = swept_methods(only)
     order = codec.order_names(codec.DEFAULT_ORDER)
     data = np.asarray(btf.data)  # decoded once for all sweeps when lazy
     for i, m in enumerate(swept):
@@ -261,13 +259,25 @@ def sweep(btf: BTF, eps: Sequence[float] | None = None, ratios: Sequence[float] 
     return out
 
 
-def _sweepable(name: str, swept: Sequence[methods.Method]) -> methods.Method:
-    """The method ``name`` if it is among ``swept``; else a ValueError naming those."""
-    m = methods.get(name)
-    if m not in swept:
-        raise ValueError(f"the method {name!r} has no sweep; the methods with one are "
-                         f"{', '.join(repr(s.name) for s in swept)}")
-    return m
+def swept_methods(only: Sequence[str] | None = None) -> list[methods.Method]:
+    """The methods :func:`sweep` runs: every listed one with a sweep, or those named in
+    ``only`` (in that order, each once).
+
+    Raises
+    ------
+    ValueError
+        If ``only`` names a method without a sweep (or none at all); the message lists the
+        methods that have one.
+    """
+    swept = [m for m in methods.all_methods() if m.sweep is not None]
+    if only is None:
+        return swept
+    by_name = {m.name: m for m in swept}
+    for name in only:
+        if name not in by_name:
+            raise ValueError(f"{name!r} is not a method with a sweep; choose from "
+                             f"{', '.join(by_name)}")
+    return [by_name[name] for name in dict.fromkeys(only)]
 
 
 def machine() -> dict[str, Any]:
