@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import os
+import time
+
 import numpy as np
 import pytest
 from threadpoolctl import threadpool_info
@@ -28,12 +31,69 @@ def test_auto_threads_takes_the_cores_left_free(cores, busy, configured, want):
     assert threads.auto_threads(cores=cores, busy=busy, configured=configured) == want
 
 
-def test_busy_elsewhere_is_the_larger_probe_and_the_load_counts_this_process_once(monkeypatch):
+def test_without_a_sample_the_load_average_counts_this_process_once(monkeypatch):
     monkeypatch.setattr(threads.os, "getloadavg", lambda: (3.5, 0.0, 0.0))
     assert threads.busy_elsewhere(sample=0) == pytest.approx(2.5)
     monkeypatch.setattr(threads.os, "getloadavg", lambda: (0.4, 0.0, 0.0))
     assert threads.busy_elsewhere(sample=0) == 0.0
-    assert threads.busy_elsewhere(sample=0.01) >= 0.0  # the CPU-time sample runs
+
+
+def _forced_snapshots(monkeypatch, *snapshots, seconds: float = 1.0) -> None:
+    """busy_elsewhere's two CPU snapshots and its clock, forced."""
+    queue = list(snapshots)
+    clock = iter([100.0, 100.0 + seconds])
+    monkeypatch.setattr(threads, "_cpu_snapshot", lambda own_nice: queue.pop(0))
+    monkeypatch.setattr(threads.time, "monotonic", lambda: next(clock))
+    monkeypatch.setattr(threads.time, "sleep", lambda s: None)
+    monkeypatch.setattr(threads.os, "getloadavg", lambda: (9.0, 9.0, 9.0))  # never read
+
+
+def test_busy_elsewhere_is_the_sample_minus_this_process(monkeypatch):
+    # 1.9 busy core-seconds in a second, 0.6 of them this process's: 1.3 cores elsewhere
+    _forced_snapshots(monkeypatch, (10.0, 2.0, {}), (11.9, 2.6, {}))
+    assert threads.busy_elsewhere() == pytest.approx(1.3)
+    _forced_snapshots(monkeypatch, (10.0, 2.0, {}), (11.9, 2.6, {}))
+    assert threads.auto_threads(cores=2, configured=2) == 1
+
+
+def test_processes_that_give_way_do_not_count_as_busy(monkeypatch):
+    # a nice-19 job took 0.95 s of the 1.0 busy: its core is free for this job. A process
+    # seen at one end of the window only (started or ended in it) is not discounted.
+    _forced_snapshots(monkeypatch, (10.0, 2.0, {41: 5.0, 42: 1.0}),
+                      (11.0, 2.0, {41: 5.95, 43: 0.3}))
+    assert threads.busy_elsewhere() == pytest.approx(0.05)
+    _forced_snapshots(monkeypatch, (10.0, 2.0, {41: 5.0, 42: 1.0}),
+                      (11.0, 2.0, {41: 5.95, 43: 0.3}))
+    assert threads.auto_threads(cores=2, configured=2) == 2
+
+
+def test_the_snapshot_lists_processes_by_priority():
+    """A real child at this process's priority competes; one GIVES_WAY_NICE nicer gives way."""
+    import subprocess
+    import sys
+
+    own = os.getpriority(os.PRIO_PROCESS, 0)
+    if own + threads.GIVES_WAY_NICE > 19:
+        pytest.skip(f"this process runs at nice {own}: no nicer level is left to test")
+    code = "import time; time.sleep(30)"
+    same = subprocess.Popen([sys.executable, "-c", code])
+    nicer = subprocess.Popen([sys.executable, "-c", code],
+                             preexec_fn=lambda: os.nice(threads.GIVES_WAY_NICE))
+    try:
+        deadline = time.monotonic() + 10
+        while time.monotonic() < deadline:  # until the child has applied its nice
+            if os.getpriority(os.PRIO_PROCESS, nicer.pid) == own + threads.GIVES_WAY_NICE:
+                break
+            time.sleep(0.01)
+        used, mine, lower = threads._cpu_snapshot(own)
+        assert used > 0 and mine > 0
+        assert nicer.pid in lower and same.pid not in lower and os.getpid() not in lower
+    finally:
+        same.kill()
+        nicer.kill()
+        same.wait()
+        nicer.wait()
+    assert threads.busy_elsewhere(sample=0.01) >= 0.0  # the real probe runs
 
 
 def _forced_tt_svd(monkeypatch, busy: float, **kwargs) -> list[int]:

@@ -5,10 +5,14 @@ whose core is busy elsewhere stalls all of them: the same TT-SVD took 10x longer
 OpenBLAS threads than with 1 on a loaded 2-core machine (148 s against 15 s). The policy
 (:func:`auto_threads`): the cores this process may run on (its affinity) minus the cores
 busy with other processes, at least 1 and never more than BLAS is configured for (an
-``OPENBLAS_NUM_THREADS=1`` stays 1). "Busy elsewhere" is the larger of two probes
-(:func:`busy_elsewhere`): the system's CPU time minus this process's over a short window
-(what runs right now) and the 1-minute load average minus this process's own runnable
-thread (what has been queueing). A core counts as free only when at least 0.7 of it is.
+``OPENBLAS_NUM_THREADS=1`` stays 1). "Busy elsewhere" (:func:`busy_elsewhere`) is the
+system's CPU time minus this process's over a short window (what runs right now), not
+counting processes that give way to this one: those at least :data:`GIVES_WAY_NICE` nice
+levels nicer than it (a ``nice -n 19`` job beside a ``nice -n 5`` one gets 4 % of a shared
+core, so its core is this job's when it wants it). The 1-minute load average is the
+fallback where that sample cannot be taken: it lags a minute and counts low-priority
+work, and a killed job's load once held a 25-minute TT-SVD on an idle machine to one
+thread. A core counts as free only when at least 0.7 of it is.
 Jobs below :data:`PROBE_MIN_VALUES` values take one thread without probing.
 """
 
@@ -23,7 +27,7 @@ from typing import Literal
 
 from threadpoolctl import ThreadpoolController
 
-__all__ = ["PROBE_MIN_VALUES", "BlasThreads", "auto_threads", "blas_threads", "busy_elsewhere",
+__all__ = ["GIVES_WAY_NICE", "PROBE_MIN_VALUES", "BlasThreads", "auto_threads", "blas_threads", "busy_elsewhere",
            "check_threads", "configured_threads", "controller", "resolve", "usable_cores"]
 
 #: ``"auto"`` (the policy of this module), a positive count, or ``None`` (BLAS as configured).
@@ -31,6 +35,9 @@ BlasThreads = int | Literal["auto"] | None
 
 #: Seconds of the CPU-time sample in :func:`busy_elsewhere`.
 SAMPLE_SECONDS = 0.05
+#: Processes at least this many nice levels below this one do not count as busy: the
+#: scheduler gives them 1/9 or less of a core this process also wants.
+GIVES_WAY_NICE = 10
 #: Jobs on fewer values than this run on one BLAS thread without probing: their products are
 #: too small for threads to pay, and the probe would cost a large part of the job.
 PROBE_MIN_VALUES = 1 << 24
@@ -60,28 +67,44 @@ def usable_cores() -> int:
     return max(1, os.cpu_count() or 1)
 
 
+def _cpu_snapshot(own_nice: int) -> tuple[float, float, dict[int, float]]:
+    """Busy CPU seconds so far: the system's, this process's, and each process's that gives
+    way to this one (pid -> seconds; nice at least ``own_nice + GIVES_WAY_NICE``)."""
+    import psutil
+
+    system = psutil.cpu_times()
+    idle = ("idle", "iowait", "guest", "guest_nice")  # guest time is counted in user too
+    used = sum(getattr(system, f) for f in system._fields if f not in idle)
+    me = psutil.Process()
+    own = me.cpu_times()
+    lower: dict[int, float] = {}
+    for proc in psutil.process_iter(["nice", "cpu_times"]):
+        nice, times = proc.info["nice"], proc.info["cpu_times"]
+        if proc.pid != me.pid and nice is not None and times is not None \
+                and nice >= own_nice + GIVES_WAY_NICE:
+            lower[proc.pid] = times.user + times.system
+    return used, own.user + own.system, lower
+
+
 def busy_elsewhere(sample: float = SAMPLE_SECONDS) -> float:
-    """Cores busy with other processes: the larger of the system's busy CPU time minus this
-    process's over ``sample`` seconds (psutil; skipped when unavailable or ``sample <= 0``)
-    and the 1-minute load average minus one (this process's own thread)."""
-    busy = 0.0
-    if hasattr(os, "getloadavg"):
-        busy = max(0.0, os.getloadavg()[0] - 1.0)
-    if sample > 0:
-        try:
-            import psutil
-        except ImportError:  # pragma: no cover - psutil is a dependency
-            return busy
-        me = psutil.Process()
-        sys0, own0, t0 = psutil.cpu_times(), me.cpu_times(), time.monotonic()
-        time.sleep(sample)
-        sys1, own1, t1 = psutil.cpu_times(), me.cpu_times(), time.monotonic()
-        idle = ("idle", "iowait")
-        used = sum(getattr(sys1, f) - getattr(sys0, f) for f in sys1._fields if f not in idle
-                   and f not in ("guest", "guest_nice"))  # guest time is counted in user too
-        own = (own1.user - own0.user) + (own1.system - own0.system)
-        busy = max(busy, (used - own) / max(t1 - t0, 1e-9))
-    return busy
+    """Cores busy with other processes that compete with this one: the system's busy CPU
+    time over ``sample`` seconds minus this process's and minus that of the processes
+    which give way to it (psutil). Where no sample can be taken (``sample <= 0``, no
+    psutil) the 1-minute load average minus one (this process's own thread)."""
+    try:
+        import psutil  # noqa: F401
+    except ImportError:  # pragma: no cover - psutil is a dependency
+        sample = 0.0
+    if sample <= 0:
+        return max(0.0, os.getloadavg()[0] - 1.0) if hasattr(os, "getloadavg") else 0.0
+    own_nice = os.getpriority(os.PRIO_PROCESS, 0) if hasattr(os, "getpriority") else 0
+    used0, own0, lower0 = _cpu_snapshot(own_nice)
+    t0 = time.monotonic()
+    time.sleep(sample)
+    used1, own1, lower1 = _cpu_snapshot(own_nice)
+    elapsed = max(time.monotonic() - t0, 1e-9)
+    gave_way = sum(t - lower0[pid] for pid, t in lower1.items() if pid in lower0)
+    return max(0.0, (used1 - used0) - (own1 - own0) - gave_way) / elapsed
 
 
 def configured_threads() -> int:
