@@ -224,6 +224,17 @@ def check_order(order: Sequence[int] | None, ndim: int) -> tuple[int, ...]:
     return perm
 
 
+def _any_out_of_range(idx: NDArray[np.intp], shape: Sequence[int]) -> bool:
+    """Whether some column ``j`` of ``idx`` holds a value outside ``0..shape[j]-1``.
+
+    One unsigned comparison per column: seen as unsigned, a negative index is larger
+    than any mode size, so each column's largest unsigned value decides (a column at a
+    time, since a comparison broadcast along rows of length N runs N-wide inner loops).
+    """
+    as_unsigned = idx.view(np.uintp)
+    return any(int(as_unsigned[:, j].max()) >= int(n) for j, n in enumerate(shape))
+
+
 def check_indices(indices: ArrayLike, shape: Sequence[int]) -> NDArray[np.intp]:
     """Check an ``(M, N)`` array of multi-indices against ``shape``.
 
@@ -252,7 +263,7 @@ def check_indices(indices: ArrayLike, shape: Sequence[int]) -> NDArray[np.intp]:
         if not np.issubdtype(idx.dtype, np.floating) or not np.all(idx == np.round(idx)):
             raise ValueError(f"indices must be integers, got dtype {idx.dtype}")
     idx = idx.astype(np.intp, copy=False)
-    if idx.size:
+    if idx.size and _any_out_of_range(idx, shape):
         upper = np.asarray(shape, dtype=np.intp)
         bad = (idx < 0) | (idx >= upper)
         if bad.any():

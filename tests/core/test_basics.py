@@ -63,6 +63,31 @@ def test_check_indices():
         check_indices([[0, 1, 2]], (3, 4))
 
 
+def test_check_indices_one_unsigned_bound_per_column():
+    """Each column is checked by its largest value seen as unsigned: the last legal index
+    passes, one past it and every negative (down to the most negative intp) fail, in any
+    row and in a non-contiguous array, and the first offender (row-major) is named."""
+    lo = np.iinfo(np.intp).min
+    ok = np.array([[2, 3], [0, 0]] * 50)
+    assert check_indices(ok, (3, 4)) is not None
+    for bad_value, message in ((3, "index 3 out of range for axis 0"), (-1, "index -1"),
+                               (lo, f"index {lo}")):
+        arr = ok.copy()
+        arr[77, 0] = bad_value
+        with pytest.raises(IndexError, match=message + r".*\(row 77 of the query\)"):
+            check_indices(arr, (3, 4))
+    arr = ok.copy()
+    arr[90, 1], arr[40, 0] = -5, 9   # the first in row-major order is named
+    with pytest.raises(IndexError, match=r"index 9 out of range for axis 0 .*row 40"):
+        check_indices(arr, (3, 4))
+    wide = np.zeros((4, 6), np.intp)
+    wide[:, ::2] = [[0, 1, 2]] * 4
+    wide[3, 2] = -2
+    with pytest.raises(IndexError, match="index -2"):   # a strided (non-contiguous) view
+        check_indices(wide[:, ::2], (3, 3, 3))
+    assert check_indices(wide[:3, ::2], (3, 3, 3)).shape == (3, 3)
+
+
 def test_check_memory(monkeypatch):
     monkeypatch.setenv("TTBTF_MAX_BYTES", "1000")
     check_memory(10, "small")

@@ -33,7 +33,7 @@ def test_split_kernel_equals_the_dense_fibres_at_every_bond_and_fibre(order):
     idx = _queries(3000)  # more than one block of the kernel
     for axis, b in itertools.product(range(5), range(6)):
         f = tt._pos[axis]
-        got = tt._split(idx[:, list(tt.order)], b, f)
+        got = tt._split(idx, b, f)  # indices in the tensor's axis order
         want = np.moveaxis(full, axis, -1)[tuple(np.delete(idx, axis, axis=1).T)]
         np.testing.assert_allclose(got, want, rtol=2e-5, atol=2e-5 * np.abs(full).max())
 
@@ -366,3 +366,35 @@ def test_symmetrize_upper_copies_the_upper_triangle_down_across_its_bands(s):
     want = np.triu(g) + np.triu(g, 1).T
     assert operands.symmetrize_upper(g) is g
     np.testing.assert_array_equal(g, want)
+
+
+def test_a_built_plan_is_remembered_per_batch_size_and_cache_limit():
+    tt = _train((4, 0, 1, 2, 3))
+    tt.cache_limit = 1 << 20
+    f = tt._pos[2]
+    tt._plan(f, 500)  # caches not built: rent-or-buy bookkeeping, nothing remembered
+    assert tt._plans == {} and tt._regret
+    tt.warm_up(axis=2, queries=500)
+    plan = tt._plan(f, 500)
+    assert tt._plans[(f, 500)] == (1 << 20, plan)
+    # the remembered plan is what a repeated batch size gets (a marker plan shows it) ...
+    tt._plans[(f, 500)] = (1 << 20, (0, 5, False))
+    assert tt._plan(f, 500) == (0, 5, False)
+    # ... and a changed cache limit searches again
+    tt.cache_limit = (1 << 20) + 1
+    assert tt._plan(f, 500) == plan
+    assert tt._plans[(f, 500)] == ((1 << 20) + 1, plan)
+    for m in range(1, 3 * access._PLANS_KEPT):
+        tt._plan(f, m)
+        assert len(tt._plans) <= access._PLANS_KEPT
+
+
+def test_split_kernel_does_not_read_the_fibre_column():
+    tt = _train((2, 4, 0, 3, 1))
+    tt.cache_limit = 1 << 20
+    idx = _queries(300)
+    f = tt._pos[2]
+    want = [tt._split(idx, b, f) for b in range(6)]
+    idx[:, 2] = np.arange(300) - 150  # out of range either way: never used
+    for b in range(6):
+        np.testing.assert_array_equal(tt._split(idx, b, f), want[b])

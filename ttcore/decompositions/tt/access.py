@@ -19,6 +19,8 @@ __all__ = ["CACHE_ELEMS", "AccessCost", "TrainAccess"]
 CACHE_ELEMS = 1 << 24
 #: Queries per block of the split kernel (its gathered rows stay in the cache).
 _SPLIT_CHUNK = 2048
+#: Batch sizes whose built plan is remembered (:meth:`TrainAccess._plan`) before the memo resets.
+_PLANS_KEPT = 64
 
 
 @dataclass(frozen=True)
@@ -169,6 +171,7 @@ class TrainAccess(Decomposition):
     _right_cache: dict[int, np.ndarray]
     _fibre_cache: dict[tuple[int, int], np.ndarray]
     _regret: dict[int, float]
+    _plans: dict[tuple[int, int], tuple[int, tuple[int, int, bool]]]
 
     # ---- compute cores and caches --------------------------------------
 
@@ -238,7 +241,15 @@ class TrainAccess(Decomposition):
         what they lose to a regret; once the regret reaches the build cost the
         caches are built (at most twice the optimal total cost, a one-off query
         never pays for a large cache). :meth:`warm_up` builds them at once.
+
+        The best plan depends only on the shapes, ``fibre``, ``mrows`` and
+        :attr:`cache_limit`; once its caches are built (they are never dropped) it is
+        remembered, so a repeated batch size skips this search.
         """
+        memo = (-1 if fibre is None else fibre, int(mrows))
+        known = self._plans.get(memo)
+        if known is not None and known[0] == self.cache_limit:
+            return known[1]
         dims = [c.shape[1] for c in self._cores]
         ranks = [c.shape[0] for c in self._cores] + [1]
         n_cores = len(dims)
@@ -293,6 +304,10 @@ class TrainAccess(Decomposition):
                         warm = (c, build, a, b, expand)
                     if build == 0.0 and c < have[0]:
                         have = (c, a, b, expand)
+        if warm[1] == 0.0:
+            if len(self._plans) >= _PLANS_KEPT:
+                self._plans.clear()
+            self._plans[memo] = (self.cache_limit, (warm[2], warm[3], warm[4]))
         if force or warm[1] == 0.0:
             return warm[2], warm[3], warm[4]
         key = -1 if fibre is None else fibre
@@ -408,13 +423,14 @@ class TrainAccess(Decomposition):
             return self._left(b) if b > 0 else np.ones((1, 1), self._fcores[0].dtype)
         return self._right(b) if b < n_cores else np.ones((1, 1), self._fcores[0].dtype)
 
-    def _split(self, t: np.ndarray, b: int, fibre: int) -> np.ndarray:
-        """Fibres at TT-ordered ``t`` from the two products meeting at bond ``b``.
+    def _split(self, idx: np.ndarray, b: int, fibre: int) -> np.ndarray:
+        """Fibres at ``idx`` (the tensor's axis order) from the two products meeting at bond ``b``.
 
         Per query: one row of the product on the other side (``R_b``) and the fibre's
         contiguous ``(I_fibre, R_b)`` block, multiplied - ``I_fibre R_b`` multiply-adds
         and ``(1 + I_fibre) R_b`` values read. In blocks of queries, so the gathered
-        rows stay in the processor's cache.
+        rows stay in the processor's cache. The rows are found straight from the query's
+        columns (no reordered copy of ``idx``); the fibre's column is not read.
         """
         dims = [c.shape[1] for c in self._cores]
         n_cores = len(dims)
@@ -426,14 +442,17 @@ class TrainAccess(Decomposition):
             o_cols, s_cols = list(range(b, n_cores)), [k for k in range(b) if k != fibre]
 
         def lin(cols: list[int]) -> np.ndarray:
+            """Row-major linear index of the TT positions ``cols`` (Horner, in place)."""
             if not cols:
-                return np.zeros(t.shape[0], np.intp)
-            if len(cols) == 1:
-                return t[:, cols[0]]
-            return np.ravel_multi_index(tuple(t[:, cols].T), [dims[k] for k in cols])
+                return np.zeros(idx.shape[0], np.intp)
+            out = idx[:, self._order[cols[0]]].astype(np.intp)  # a contiguous copy
+            for k in cols[1:]:
+                out *= dims[k]
+                out += idx[:, self._order[k]]
+            return out
 
         lo, ls = lin(o_cols), lin(s_cols)
-        m = t.shape[0]
+        m = idx.shape[0]
         out = np.empty((m, dims[fibre]), dtype=block.dtype)
         for s0 in range(0, m, _SPLIT_CHUNK):
             s1 = min(m, s0 + _SPLIT_CHUNK)
@@ -441,16 +460,18 @@ class TrainAccess(Decomposition):
                                    np.take(block, ls[s0:s1], axis=0))
         return out
 
-    def _eval_tt(self, t: np.ndarray, fibre: int | None = None) -> np.ndarray:
-        """Values (or fibres along TT position ``fibre``) at TT-ordered indices ``t``."""
+    def _eval(self, idx: np.ndarray, fibre: int | None = None) -> np.ndarray:
+        """Values (or fibres along TT position ``fibre``) at indices ``idx`` given in the
+        tensor's axis order."""
         cores = self._fcores
         dims = [c.shape[1] for c in cores]
-        mrows = t.shape[0]
+        mrows = idx.shape[0]
         if mrows == 0:
             return np.empty((0, dims[fibre]) if fibre is not None else (0,), cores[0].dtype)
         a, b, expand = self._plan(fibre, mrows)
         if expand and fibre is not None and a == b:
-            return self._split(t, a, fibre)
+            return self._split(idx, a, fibre)
+        t = idx[:, list(self._order)]
         if expand and fibre is not None:
             n = dims[fibre]
             t = np.repeat(t, n, axis=0)
@@ -509,7 +530,7 @@ class TrainAccess(Decomposition):
             ``(M,)`` float32 (float64 for float64 cores).
         """
         idx = check_indices(indices, self.shape)
-        return self._eval_tt(idx[:, list(self._order)])
+        return self._eval(idx)
 
     def fibers(self, indices: ArrayLike, axis: int) -> np.ndarray:
         """Whole fibres along ``axis`` (e.g. the 3 colours of ``M`` texels) in one call.
@@ -528,7 +549,7 @@ class TrainAccess(Decomposition):
         """
         axis = self._check_axis(axis)
         idx = self._fibre_indices(indices, axis)
-        return self._eval_tt(idx[:, list(self._order)], fibre=self._pos[axis])
+        return self._eval(idx, fibre=self._pos[axis])
 
     def grouped_fibers(self, indices: ArrayLike, axis: int, by: Sequence[int]) -> np.ndarray:
         """:meth:`fibers` for queries sharing the indices of the axes ``by`` (a rendered frame).
@@ -554,7 +575,7 @@ class TrainAccess(Decomposition):
         if expand and a == b and (a, f) in self._fibre_cache:
             # the split kernel's caches are built (render.prepare): a gather and a small
             # product per query beat the per-group loop below in every mode order
-            return self._split(idx[:, list(self._order)], a, f)
+            return self._split(idx, a, f)
         n_cores = len(self._cores)
         block = sorted({self._pos[a] for a in groups} | {self._pos[axis]})
         if block == list(range(n_cores - len(block), n_cores)):

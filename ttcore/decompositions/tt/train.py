@@ -150,6 +150,7 @@ class TensorTrain(TrainAccess):
         self._right_cache: dict[int, np.ndarray] = {}
         self._fibre_cache: dict[tuple[int, int], np.ndarray] = {}
         self._regret: dict[int, float] = {}  # rent-or-buy bookkeeping of the caches
+        self._plans: dict[tuple[int, int], tuple[int, tuple[int, int, bool]]] = {}
 
     # ---- description ----------------------------------------------------
 
