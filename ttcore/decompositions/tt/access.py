@@ -243,8 +243,7 @@ class TrainAccess(Decomposition):
         never pays for a large cache). :meth:`warm_up` builds them at once.
 
         The best plan depends only on the shapes, ``fibre``, ``mrows`` and
-        :attr:`cache_limit`; once its caches are built (they are never dropped) it is
-        remembered, so a repeated batch size skips this search.
+        :attr:`cache_limit`: once its caches are built (never dropped) it is remembered.
         """
         memo = (-1 if fibre is None else fibre, int(mrows))
         known = self._plans.get(memo)
@@ -441,8 +440,7 @@ class TrainAccess(Decomposition):
         else:
             o_cols, s_cols = list(range(b, n_cores)), [k for k in range(b) if k != fibre]
 
-        def lin(cols: list[int]) -> np.ndarray:
-            """Row-major linear index of the TT positions ``cols`` (Horner, in place)."""
+        def lin(cols: list[int]) -> np.ndarray:  # row-major index of TT positions, Horner
             if not cols:
                 return np.zeros(idx.shape[0], np.intp)
             out = idx[:, self._order[cols[0]]].astype(np.intp)  # a contiguous copy
