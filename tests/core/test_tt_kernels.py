@@ -146,9 +146,13 @@ def test_a_rank_near_half_the_gram_goes_to_the_full_eigh_after_the_probe(monkeyp
     np.testing.assert_allclose(got, lam, rtol=1e-3, atol=1e-5)
 
 
-def test_a_probe_too_small_sizes_one_subspace_from_the_decay_of_its_ritz_values(monkeypatch):
+@pytest.mark.parametrize("deflate", [True, False])
+def test_a_probe_too_small_sizes_one_subspace_from_the_decay_of_its_ritz_values(monkeypatch,
+                                                                                deflate):
     # the probe (s / 8 = 150) cannot hold rank 170: the power law of its Ritz values predicts
-    # it, and the one subspace refined is OVERSAMPLE times that, not a doubling of the probe
+    # it, and the one subspace refined is OVERSAMPLE times that, not a doubling of the probe -
+    # on the Gram deflated by its top eigenvalue (61 % of the trace here) or, that out of
+    # reach (DOMINANT_SHARE above 1), on the Gram itself with the float64 refinement
     from ttcore.linalg import eig
 
     s = 1200
@@ -160,16 +164,24 @@ def test_a_probe_too_small_sizes_one_subspace_from_the_decay_of_its_ritz_values(
     norm2 = float(lam.sum())
     rank = 170
     allowance = float(lam[rank:].sum()) * 1.001
+    if not deflate:
+        monkeypatch.setattr(eig, "DOMINANT_SHARE", 2.0)
     calls = []
     _count_calls(monkeypatch, eig, "probe", calls)
     _count_calls(monkeypatch, eig, "subspace_eigh", calls)
+    real = eig.deflated_subspace
+    monkeypatch.setattr(eig, "deflated_subspace", lambda work, lam1, u1, k, *a, **kw:
+                        calls.append(("deflated_subspace", k + 1))
+                        or real(work, lam1, u1, k, *a, **kw))
     got, vec, partial = eig.eigh_desc(gram.copy(), norm2, allowance, None, gram64=gram64)
-    assert partial and [c[0] for c in calls] == ["probe", "subspace_eigh"]
+    second = "deflated_subspace" if deflate else "subspace_eigh"
+    assert partial and [c[0] for c in calls] == ["probe", second]
     assert calls[0][1] == s // 8
-    assert 1.25 * rank <= calls[1][1] < 2 * calls[0][1]
+    assert 1.25 * rank <= calls[1][1] == vec.shape[1] < 2 * calls[0][1]
     assert eig.select_rank(got, norm2, allowance, None)[0] == rank
-    # refined on the float64 Gram: the rank-170 basis leaves the exact tail to 1e-3 (1.7e-4
-    # here, a slow i^-2 decay; without the float64 step the float32 Gram's rounding adds more)
+    # refined on the float64 Gram or deflated: the rank-170 basis leaves the exact tail to
+    # 1e-3 (1.7e-4 here, a slow i^-2 decay; without either the float32 Gram's rounding adds
+    # more)
     assert _tail_energy(gram64, vec[:, :rank]) <= float(lam[rank:].sum()) * (1 + 1e-3)
 
 
@@ -398,3 +410,107 @@ def test_split_kernel_does_not_read_the_fibre_column():
     idx[:, 2] = np.arange(300) - 150  # out of range either way: never used
     for b in range(6):
         np.testing.assert_array_equal(tt._split(idx, b, f), want[b])
+
+
+def _dominated_gram(s: int, top: float, seed: int = 2, decay: float = 0.8):
+    """A float64 Gram with one eigenvalue ``top`` over a tail ``decay**i`` (<= 1), its
+    eigenvectors and eigenvalues (descending)."""
+    rng = np.random.default_rng(seed)
+    q, _ = np.linalg.qr(rng.standard_normal((s, s)))
+    lam = np.concatenate(([top], decay ** np.arange(s - 1)))
+    return (q * lam) @ q.T, q, lam
+
+
+def _leak(q: np.ndarray, lam: np.ndarray, vec: np.ndarray, r: int) -> float:
+    """Energy a rank-``r`` basis leaves outside, from the exact eigenpairs: sum of
+    ``lam_i (1 - |V^T q_i|^2)`` (no cancellation against the dominant eigenvalue)."""
+    v = np.linalg.qr(vec[:, :r].astype(np.float64))[0]
+    return float(np.sum(lam * (1.0 - np.sum((v.T @ q) ** 2, axis=0))))
+
+
+def test_dominant_pair_only_for_an_eigenvalue_of_half_the_trace_that_converges():
+    from ttcore.linalg import eig
+
+    g, q, lam = _dominated_gram(200, 50.0)  # 50 of a trace of 55
+    got = eig.dominant_pair(g)
+    assert got is not None
+    assert got[0] == pytest.approx(50.0, rel=1e-10)
+    assert abs(got[1] @ q[:, 0]) == pytest.approx(1.0, abs=1e-10)
+    assert eig.dominant_pair((q * lam[::-1]) @ q.T) is not None  # any position of the top
+    g2, _, _ = _dominated_gram(200, 2.0)  # 2 of 7: not dominant
+    assert eig.dominant_pair(g2) is None
+    # 0.52 and 0.46 of the trace: dominant, but 16 power steps cannot separate them
+    slow = (q[:, :3] * [0.52, 0.46, 0.02]) @ q[:, :3].T
+    assert eig.dominant_pair(slow) is None
+    assert eig.dominant_pair(slow, max_iter=400) is not None
+    assert eig.dominant_pair(np.zeros((5, 5))) is None
+
+
+def test_the_deflated_subspace_resolves_a_tail_float32_cannot_see_beside_the_top():
+    # top 1e8 over a tail below 1: float32 products with G round at ~1e8 * 6e-8 per entry,
+    # far above the tail; with G - lam1 u1 u1^T they round relative to the tail itself
+    from ttcore.linalg import eig
+
+    g64, q, lam = _dominated_gram(200, 1e8)
+    r = 20
+    exact = float(lam[r:].sum())
+    lam1, u1 = eig.dominant_pair(g64)
+    work = eig._deflated(g64, lam1, u1)
+    assert work.dtype == np.float32 and np.abs(work).max() < 2.0
+    got, vec = eig.deflated_subspace(work, lam1, u1, 39, 3)
+    assert vec.dtype == np.float64 and got.shape == (40,)
+    np.testing.assert_allclose(vec.T @ vec, np.eye(40), atol=1e-12)
+    assert got[0] == pytest.approx(1e8, rel=1e-12)
+    np.testing.assert_allclose(got[1:11], lam[1:11], rtol=1e-6)
+    assert (got <= lam[:40] * (1 + 1e-6) + 1e-6).all()  # Ritz values, up to float32 rounding
+    assert _leak(q, lam, vec, r) <= exact * (1 + 1e-5)
+    # the same float32 work without the deflation leaks most of the kept energy's tail
+    _, rough = eig.probe(g64.astype(np.float32), 40)
+    assert _leak(q, lam, rough, r) > 2 * exact
+
+
+@pytest.mark.parametrize("s, path", [(300, "deflated_eigh"), (120, "deflated_full_eigh")])
+def test_eigh_desc_deflates_a_dominant_eigenvalue_on_both_paths(monkeypatch, s, path):
+    # above PARTIAL_EIGH_MIN the partial solver, below it the full float32 eigh: deflated
+    # and refined, the rank-20 basis keeps the exact energy to 1e-5; not deflated
+    # (DOMINANT_SHARE out of reach) the float32 work on G leaks more even after the float64
+    # refinement
+    from ttcore.linalg import eig
+
+    monkeypatch.setattr(eig, "PARTIAL_EIGH_MIN", 200)
+    monkeypatch.setattr(eig, "PARTIAL_K_MIN", 8)
+    g64, q, lam = _dominated_gram(s, 1e8)
+    r = 20
+    exact = float(lam[r:].sum())
+    norm2, allowance = float(lam.sum()), exact * 1.0001
+    calls = []
+    for name in ("deflated_eigh", "deflated_full_eigh", "subspace_eigh", "full_eigh"):
+        real = getattr(eig, name)
+        monkeypatch.setattr(eig, name, lambda *a, _n=name, _f=real, **k: calls.append(_n)
+                            or _f(*a, **k))
+    got, vec, partial = eig.eigh_desc(g64.astype(np.float32), norm2, allowance, None,
+                                      gram64=g64)
+    assert calls[0] == path and "subspace_eigh" not in calls
+    assert partial == (path == "deflated_eigh")
+    assert eig.select_rank(got, norm2, allowance, None)[0] == r
+    assert _leak(q, lam, vec, r) <= exact * (1 + 1e-5)
+    monkeypatch.setattr(eig, "DOMINANT_SHARE", 2.0)
+    calls.clear()
+    _, vec, _ = eig.eigh_desc(g64.astype(np.float32), norm2, allowance, None, gram64=g64)
+    assert "deflated_eigh" not in calls and "deflated_full_eigh" not in calls
+    assert _leak(q, lam, vec, r) > exact * (1 + 1e-3)
+
+
+def test_a_deflated_rank_near_half_the_size_goes_to_the_deflated_full_eigh(monkeypatch):
+    from ttcore.linalg import eig
+
+    monkeypatch.setattr(eig, "PARTIAL_EIGH_MIN", 200)
+    monkeypatch.setattr(eig, "PARTIAL_K_MIN", 8)
+    g64, q, lam = _dominated_gram(300, 1e3, decay=0.995)  # a slow tail: rank 150 of 300
+    r = 150
+    norm2, allowance = float(lam.sum()), float(lam[r:].sum()) * 1.0001
+    assert eig.deflated_eigh(g64, eig.dominant_pair(g64), norm2, allowance, None) is None
+    got, vec, partial = eig.eigh_desc(g64.astype(np.float32), norm2, allowance, None,
+                                      gram64=g64)
+    assert not partial and eig.select_rank(got, norm2, allowance, None)[0] == r
+    assert _leak(q, lam, vec, r) <= float(lam[r:].sum()) * (1 + 1e-5)

@@ -15,8 +15,12 @@ import math
 import numpy as np
 import scipy.linalg
 
-__all__ = ["OVERSAMPLE", "PARTIAL_EIGH_MIN", "PARTIAL_K_MIN", "PARTIAL_MAX", "eigh_desc",
-           "full_eigh", "next_subspace", "probe", "refine", "select_rank", "subspace_eigh"]
+from .operands import orthonormalize
+
+__all__ = ["DEFLATED_ITERS", "DEFLATED_OVERSAMPLE", "DOMINANT_SHARE", "OVERSAMPLE",
+           "PARTIAL_EIGH_MIN", "PARTIAL_K_MIN", "PARTIAL_MAX", "deflated_eigh",
+           "deflated_full_eigh", "deflated_subspace", "dominant_pair", "eigh_desc", "full_eigh", "next_subspace",
+           "probe", "refine", "select_rank", "subspace_eigh"]
 
 #: Gram matrices at least this large get a randomized partial eigensolver first.
 PARTIAL_EIGH_MIN = 1024
@@ -158,6 +162,109 @@ def next_subspace(lam: np.ndarray, norm2: float, allowance: float, s: int) -> in
 OVERSAMPLE = 1.45
 
 
+#: An eigenvalue holding at least this share of the trace is deflated before float32 work.
+DOMINANT_SHARE = 0.5
+#: The deflated subspace (:func:`deflated_eigh`) is this many times the rank the probe predicts,
+#: after :data:`DEFLATED_ITERS` + 1 float32 products. On the 64 x 64 corduroy's 2754-wide
+#: Gram at rank 333 (the top eigenvalue 94.5 % of the trace), the energy the exact
+#: eigenvectors keep minus the subspace's, as a fraction of the trace: 1.4e-8 at 1.3 r after
+#: 4 products (0.90 s with the probe; :func:`subspace_eigh`'s 1.45 r, 2 float32 products and
+#: the float64 ones: 2.1e-8 in 1.05 s), 7.1e-8 after 3, 4.4e-8 at 1.2 r after 4.
+DEFLATED_OVERSAMPLE = 1.3
+DEFLATED_ITERS = 3
+
+
+def dominant_pair(gram64: np.ndarray, tol: float = 1e-6, max_iter: int = 16
+                  ) -> tuple[float, np.ndarray] | None:
+    """The top eigenpair of a symmetric PSD float64 matrix if it holds at least
+    :data:`DOMINANT_SHARE` of the trace, by power iteration (fixed seed), else ``None``.
+
+    Converged when ``||G u - lam u|| <= tol * (trace - lam)``: relative to what the deflated
+    Gram keeps, since an error ``d`` in ``u`` leaves ``lam * d`` of coupling in it (a
+    tolerance relative to ``lam`` left a coupling as large as the second eigenvalue). The
+    Rayleigh quotient never exceeds the top eigenvalue, so once it reaches the share the
+    eigenvalue does too; if it has not after 3 products, or the residual has not converged
+    after ``max_iter`` (a second eigenvalue nearly as large, or a remainder below float64
+    resolution), the answer is ``None`` - a bounded number of products either way.
+    """
+    trace = float(np.trace(gram64))
+    if not trace > 0.0:
+        return None
+    u = np.random.default_rng(0x5EED).standard_normal(gram64.shape[0])
+    u /= np.linalg.norm(u)
+    for i in range(max_iter):
+        w = gram64 @ u
+        lam = float(u @ w)
+        if lam < DOMINANT_SHARE * trace:
+            if i >= 2:
+                return None
+        elif np.linalg.norm(w - lam * u) <= tol * max(trace - lam, 1e-8 * lam):
+            return lam, u
+        u = w / np.linalg.norm(w)
+    return None
+
+
+def _deflated(gram64: np.ndarray, lam: float, u: np.ndarray) -> np.ndarray:
+    """``G - lam u u^T`` rounded to float32 (computed in float64 in row bands, so the
+    rounding is relative to what is left, not to ``lam``)."""
+    s = gram64.shape[0]
+    out = np.empty((s, s), dtype=np.float32)
+    for a in range(0, s, 256):
+        out[a:a + 256] = gram64[a:a + 256] - np.outer(lam * u[a:a + 256], u)
+    return out
+
+
+def deflated_subspace(work: np.ndarray, lam1: float, u1: np.ndarray, k: int, iters: int,
+                      start: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Top ``k + 1`` eigenpairs of ``G = work + lam1 u1 u1^T`` (``work`` float32, the
+    deflated Gram of :func:`_deflated`; ``u1`` a unit float64 vector).
+
+    ``iters + 1`` float32 products with ``work`` (from ``start``'s columns and Gaussian
+    ones, fixed seed), the basis made orthonormal to ``u1`` in float64, and a Rayleigh-Ritz
+    of ``G`` on ``[u1, basis]``: its float32 product is with ``work`` only, whose rounding is
+    relative to the second eigenvalue, and ``lam1`` enters exactly. Ritz values never exceed
+    the true eigenvalues. The vectors are float64, values descending.
+    """
+    q = _powered(work, k, iters, start)
+    z = q.astype(np.float64)
+    z -= np.outer(u1, u1 @ z)
+    z = orthonormalize(z)
+    basis = np.concatenate([u1[:, None], z], axis=1)
+    t = basis.T @ (work @ basis.astype(np.float32)).astype(np.float64)
+    t[0, 0] += lam1
+    lam, w = scipy.linalg.eigh((t + t.T) * 0.5, check_finite=False)
+    return lam[::-1], basis @ w[:, ::-1]
+
+
+def deflated_eigh(gram64: np.ndarray, top: tuple[float, np.ndarray], norm2: float,
+                  allowance: float, max_rank: int | None
+                  ) -> tuple[np.ndarray, np.ndarray, bool] | None:
+    """:func:`eigh_desc`'s partial path for a Gram whose top eigenpair ``top`` dominates
+    (:func:`dominant_pair`): the same probe and subspace sizing, all products in float32 on
+    the deflated Gram (:func:`deflated_subspace`) instead of float32 ones on ``G`` and
+    float64 ones to refine. ``None`` when the rank needs more than ``1 / PARTIAL_MAX`` of
+    the size (the caller's full ``eigh``)."""
+    s = gram64.shape[0]
+    lam1, u1 = top
+    work = _deflated(gram64, lam1, u1)
+    k = max(PARTIAL_K_MIN, s // 8)
+    lam, start = probe(work, k, iters=1)
+    lam = np.concatenate(([lam1], lam))
+    r, _ = select_rank(lam, norm2, allowance, max_rank)
+    if r > 0.8 * lam.size:
+        est = _extrapolated_rank(lam, norm2, allowance, s)
+        r = min(max(r, est or int(math.ceil(1.25 * lam.size))), max_rank or s)
+    k = max(PARTIAL_K_MIN, int(math.ceil(DEFLATED_OVERSAMPLE * r)))
+    while PARTIAL_MAX * k <= s:
+        lam, vec = deflated_subspace(work, lam1, u1, k - 1, DEFLATED_ITERS, start[:, :k - 1])
+        r, _ = select_rank(lam, norm2, allowance, max_rank)
+        if r <= 0.8 * k:
+            return lam, vec, True
+        start = vec[:, 1:]  # the leading Ritz vector is u1's, which the products annihilate
+        k = max(int(math.ceil(DEFLATED_OVERSAMPLE * r)), next_subspace(lam, norm2, allowance, s))
+    return None
+
+
 def eigh_desc(gram: np.ndarray, norm2: float, allowance: float, max_rank: int | None,
               full: bool = False, gram64: np.ndarray | None = None
               ) -> tuple[np.ndarray, np.ndarray, bool]:
@@ -176,10 +283,23 @@ def eigh_desc(gram: np.ndarray, norm2: float, allowance: float, max_rank: int | 
     to the full ``eigh`` at once. The probe replaced a first float64-refined subspace of
     ``s / 8`` that the corduroy's rank outgrew (1.8 s for that step's eigenpairs, now 1 s).
     With ``gram64`` the pairs are refined on it (:func:`refine` for the full ``eigh``).
+    A float32 Gram whose float64 one has a dominant eigenvalue (:func:`dominant_pair`: the
+    mean of nonnegative data, 94.5 % of the trace on the corduroy) takes the deflated path
+    instead (:func:`deflated_eigh`): float32 products on ``G - lam1 u1 u1^T`` resolve the
+    tail as well as the float64 refinement did on ``G``, at half the cost of its products.
     Returns ``(lam, vec, partial)``.
     """
     s = gram.shape[0]
+    top = None
     if not full and s >= PARTIAL_EIGH_MIN:
+        top = (dominant_pair(gram64) if gram64 is not None and gram.dtype == np.float32
+               else None)
+        if top is not None:
+            assert gram64 is not None
+            got = deflated_eigh(gram64, top, norm2, allowance, max_rank)
+            if got is not None:
+                return got
+    if not full and s >= PARTIAL_EIGH_MIN and top is None:
         k = max(PARTIAL_K_MIN, s // 8)
         lam, vec = probe(gram, k, iters=1)
         r, _ = select_rank(lam, norm2, allowance, max_rank)
@@ -193,8 +313,42 @@ def eigh_desc(gram: np.ndarray, norm2: float, allowance: float, max_rank: int | 
             if r <= 0.8 * k:
                 return lam, vec, True
             k = max(int(math.ceil(OVERSAMPLE * r)), next_subspace(lam, norm2, allowance, s))
+    if gram64 is not None and gram.dtype == np.float32:
+        if top is None and s < PARTIAL_EIGH_MIN:
+            top = dominant_pair(gram64)
+        if top is not None:
+            eig = deflated_full_eigh(gram64, top, norm2, allowance, max_rank)
+            return refine(gram64, eig, norm2, allowance, max_rank)
     eig = full_eigh(gram, overwrite=not full)
     return eig if gram64 is None else refine(gram64, eig, norm2, allowance, max_rank)
+
+
+def deflated_full_eigh(gram64: np.ndarray, top: tuple[float, np.ndarray], norm2: float,
+                       allowance: float, max_rank: int | None
+                       ) -> tuple[np.ndarray, np.ndarray, bool]:
+    """The float32 ``eigh`` for :func:`refine`, of the Gram deflated by its dominant pair
+    ``top``: all eigenvalues (``lam1`` in place of the deflated direction's), and the
+    leading vectors :func:`refine` takes (``u1`` first; float32).
+
+    The float32 eigenvectors of ``G`` itself are accurate relative to the top eigenvalue
+    only, so a dominant one leaves the tail's poorly resolved and one float64 refinement
+    step short of the exact truncation: on the 64 x 64 corduroy's third right-to-left step
+    (999 wide, rank 214, the top eigenvalue most of the trace) the TT error was 2.4e-5
+    (relative) above the exact float64 eigenvectors' at steps 2 and 3, 0.5e-5 with both
+    deflated.
+    """
+    s = gram64.shape[0]
+    lam1, u1 = top
+    lam_d, vec_d, _ = full_eigh(_deflated(gram64, lam1, u1), overwrite=True)
+    j = int(np.argmax(np.abs(u1.astype(vec_d.dtype) @ vec_d)))  # the deflated direction
+    lam = np.concatenate(([lam1], np.delete(lam_d, j)))
+    r, _ = select_rank(lam, norm2, allowance, max_rank)
+    k = min(s, r + max(16, r // 4))
+    vec = np.empty((s, k), dtype=vec_d.dtype)
+    vec[:, 0] = u1
+    others = [c for c in range(min(s, k + 1)) if c != j][:k - 1]
+    vec[:, 1:] = vec_d[:, others]
+    return lam, vec, False
 
 
 def full_eigh(gram: np.ndarray, overwrite: bool = False
