@@ -16,6 +16,7 @@ from ttcore import Cancelled, TensorTrain, tt_svd
 from ttcore.decompositions.tt import svd as ttmod
 from ttcore.linalg import operands
 from ttcore.linalg import eig
+from ttcore.linalg import norms
 from ttcore.linalg import randomized
 from ttcore.linalg import truncation as trunc
 
@@ -586,6 +587,35 @@ def test_range_finder_gives_way_to_the_gram_near_full_rank(rng, monkeypatch, sid
     monkeypatch.setattr(trunc, "_fits", lambda nbytes: False)
     tr2 = trunc.truncate(op, None, rel, None, np.dtype(np.float32), None, "test", **kw)
     assert tr2.method.startswith("rand") and tr2.discarded <= rel * full * (1 + 1e-4)
+
+
+def test_a_tight_right_truncation_keeps_c_in_the_output_dtype(rng, monkeypatch):
+    """A float32 job at a budget below the float32 Gram's (eps 0.0155 at full size) sums a
+    float64 Gram: its kept C is stored in float32 as it is computed, never as a float64
+    matrix cast afterwards (11 GB at ribbed_pullover's step 3), and the plan says so."""
+    monkeypatch.setattr(operands, "BLOCK_ELEMS", 1 << 12)
+    monkeypatch.setattr(norms, "CHUNK", 1 << 12)  # the norm's buffer small, as at full size
+    a = rng.standard_normal((4000, 100)).astype(np.float32)  # C dominates: m >> s
+    op = operands.Rows(a.reshape(40, 100, 100), 2)
+    rel = 0.5 * trunc._GRAM32_MIN_BUDGET  # the float64 Gram
+    f32, f64 = np.dtype(np.float32), np.dtype(np.float64)
+    plan = trunc._right_work(op.shape, f64, f32, None, True)
+    trunc.truncate(op, None, rel, None, f32, None, "warm-up", side="right", keep_c=True)
+    tracemalloc.start()
+    try:
+        tr = trunc.truncate(op, None, rel, None, f32, None, "test", side="right", keep_c=True)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert tr.method == "gram64" and tr.coef.dtype == np.float32
+    assert plan < 4000 * 100 * 8  # a float64 C (3.2 MB) would not fit in the plan ...
+    assert peak <= plan           # ... and the job stays within it
+    assert tr.c_norm2 == pytest.approx(float(np.sum(tr.coef.astype(np.float64) ** 2)),
+                                       rel=1e-12)
+    truth = float(np.sum((a.astype(np.float64) - tr.coef @ tr.basis.T) ** 2))
+    full = float(np.sum(a.astype(np.float64) ** 2))
+    assert tr.discarded <= rel * full * (1 + 1e-6)
+    assert truth == pytest.approx(tr.discarded, rel=1e-3, abs=1e-4 * rel * full)
 
 
 def test_range_finder_keeps_a_low_rank_side(rng, monkeypatch):

@@ -15,13 +15,15 @@ CHUNK = 1 << 22
 
 
 def sq_norm(a: np.ndarray, progress: ProgressCallback | None = None, *,
-            chunk: int = CHUNK, what: str = "measuring ||A||") -> float:
-    """``||a||_F^2`` accumulated in float64, ``chunk`` values at a time.
+            chunk: int | None = None, what: str = "measuring ||A||") -> float:
+    """``||a||_F^2`` accumulated in float64, ``chunk`` values at a time (default
+    :data:`CHUNK`).
 
-    Every chunk is converted into one reused float64 buffer and summed with a
-    dot product, so any dtype (uint8 included) is read without a full-size copy.
-    ``progress`` (optional, may cancel) is called after every chunk.
+    Every chunk is converted into one reused float64 buffer (``8 min(a.size, chunk)``
+    bytes) and summed with a dot product, so any dtype (uint8 included) is read without a
+    full-size copy. ``progress`` (optional, may cancel) is called after every chunk.
     """
+    chunk = CHUNK if chunk is None else chunk
     flat = a.reshape(-1)
     total = 0.0
     buf = np.empty(min(flat.size, chunk), dtype=np.float64)

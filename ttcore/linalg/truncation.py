@@ -28,7 +28,7 @@ import scipy.linalg
 
 from .._validate import InsufficientMemoryError, check_memory
 from ..progress import ProgressCallback, report
-from . import operands
+from . import norms, operands
 from .eig import eigh_desc, select_rank
 from .norms import sq_norm
 from .randomized import GramCheaper, range_finder
@@ -316,8 +316,9 @@ def _right_work(shape: tuple[int, int], gdtype: np.dtype, dtype: np.dtype,
                 max_rank: int | None, keep_c: bool) -> int:
     """Bytes of :func:`_right`'s Gram path: the Gram as summed (float64 unless a kept ``C``
     sums it in the compute dtype, plus a float64 copy when small), the eigensolver's vectors
-    and workspace (``3 s^2`` values), the float64 ``V``, the blocks and a kept ``C`` (once
-    more when cast to ``dtype``), each at the largest rank possible."""
+    and workspace (``3 s^2`` values), the float64 ``V``, the blocks and a kept ``C`` (in the
+    narrower of the two dtypes, once more when cast up to ``dtype``, and the buffer that
+    measures its norm), each at the largest rank possible."""
     m, n = shape
     s, isz = min(m, n), gdtype.itemsize
     r = min(s, max_rank or s)
@@ -326,7 +327,9 @@ def _right_work(shape: tuple[int, int], gdtype: np.dtype, dtype: np.dtype,
     if keep_c and s * s * 8 <= (64 << 20):
         work += s * s * 8
     if keep_c:
-        work += m * r * (isz + (dtype.itemsize if dtype != gdtype else 0))
+        stored = min(isz, dtype.itemsize)
+        work += m * r * (stored + (dtype.itemsize if dtype.itemsize > stored else 0))
+        work += 8 * min(m * r, norms.CHUNK)
     return work
 
 
@@ -385,7 +388,10 @@ def _right(op: Rows, norm2: float | None, rel: float, max_rank: int | None, dtyp
             return (v, None), np.einsum("ij,ij->j", v, gram64 @ v)
         report(progress, 0.8, f"{label}: projecting onto rank {r}")
         vg = v.astype(gdtype)
-        c = np.empty((m, r), dtype=gdtype)
+        # C is stored as it is returned (a float64 C of a float32 job was cast afterwards:
+        # one float64 and one float32 copy at once, 11 GB at the full-size step 3 of eps
+        # 0.0155); its column energies come from the products before rounding
+        c = np.empty((m, r), dtype=dtype if dtype.itemsize < gdtype.itemsize else gdtype)
         col_e = np.zeros(r)
         for a, b, blk in op.row_blocks(gdtype):
             part = blk @ vg
@@ -418,7 +424,7 @@ def _right(op: Rows, norm2: float | None, rel: float, max_rank: int | None, dtyp
         c_out, c_norm2 = np.empty((0, r), dtype=dtype), kept
     else:
         c_out = c.astype(dtype, copy=False)
-        c_norm2 = kept if c_out is c else sq_norm(c_out)
+        c_norm2 = kept if c.dtype == gdtype and c_out is c else sq_norm(c_out)
     return Truncation(np.ascontiguousarray(v, dtype=dtype), c_out, norm2, kept, capped,
                       _method(gdtype, partial), c_norm2)
 
