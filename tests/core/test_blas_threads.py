@@ -67,6 +67,33 @@ def test_processes_that_give_way_do_not_count_as_busy(monkeypatch):
     assert threads.auto_threads(cores=2, configured=2) == 2
 
 
+@pytest.mark.parametrize("nice,group,own_nice,own_group,want", [
+    (19, None, 5, None, True),                       # no autogroups: nice decides
+    (14, None, 5, None, False),                      # 9 levels nicer is not enough
+    (19, ("/autogroup-7", 0), 5, ("/autogroup-7", 0), True),    # one group: nice decides
+    (19, ("/autogroup-8", 0), 5, ("/autogroup-7", 0), False),   # another session competes
+    (0, ("/autogroup-8", 15), 0, ("/autogroup-7", 0), True),    # ... unless its group is nicer
+    (19, None, 5, ("/autogroup-7", 0), False),      # its group unknown: assume it competes
+])
+def test_nicer_processes_give_way_as_the_scheduler_sees_them(nice, group, own_nice,
+                                                             own_group, want):
+    assert threads.gives_way(nice, group, own_nice, own_group) is want
+
+
+def test_autogroups_are_read_when_the_kernel_has_them():
+    group = threads.autogroup()
+    try:
+        with open("/proc/sys/kernel/sched_autogroup_enabled", encoding="ascii") as fh:
+            enabled = fh.read().strip() == "1"
+    except OSError:
+        enabled = False
+    if enabled:
+        assert group is not None and group[0].startswith("/autogroup-")
+    else:
+        assert group is None
+    assert threads.autogroup(2 ** 31 - 1) is None  # no such process
+
+
 def test_the_snapshot_lists_processes_by_priority():
     """A real child at this process's priority competes; one GIVES_WAY_NICE nicer gives way."""
     import subprocess

@@ -9,7 +9,8 @@ busy with other processes, at least 1 and never more than BLAS is configured for
 system's CPU time minus this process's over a short window (what runs right now), not
 counting processes that give way to this one: those at least :data:`GIVES_WAY_NICE` nice
 levels nicer than it (a ``nice -n 19`` job beside a ``nice -n 5`` one gets 4 % of a shared
-core, so its core is this job's when it wants it). The 1-minute load average is the
+core, so its core is this job's when it wants it), compared as the scheduler does when
+Linux's autogroups are on (:func:`gives_way`: by the groups' nice across sessions). The 1-minute load average is the
 fallback where that sample cannot be taken: it lags a minute and counts low-priority
 work, and a killed job's load once held a 25-minute TT-SVD on an idle machine to one
 thread. A core counts as free only when at least 0.7 of it is.
@@ -27,7 +28,8 @@ from typing import Literal
 
 from threadpoolctl import ThreadpoolController
 
-__all__ = ["GIVES_WAY_NICE", "PROBE_MIN_VALUES", "BlasThreads", "auto_threads", "blas_threads", "busy_elsewhere",
+__all__ = ["GIVES_WAY_NICE", "PROBE_MIN_VALUES", "BlasThreads", "auto_threads", "autogroup",
+           "blas_threads", "busy_elsewhere", "gives_way",
            "check_threads", "configured_threads", "controller", "resolve", "usable_cores"]
 
 #: ``"auto"`` (the policy of this module), a positive count, or ``None`` (BLAS as configured).
@@ -67,9 +69,38 @@ def usable_cores() -> int:
     return max(1, os.cpu_count() or 1)
 
 
+def autogroup(pid: int | str = "self") -> tuple[str, int] | None:
+    """Linux's scheduler autogroup of a process and that group's nice (``None`` when the
+    kernel groups no processes this way or does not say). With autogroups on (the default
+    of many desktop kernels) the scheduler first shares the cores between the groups - one
+    per session - by the groups' nice, and a process's own nice only counts within its
+    group: a ``nice -n 19`` job started from another terminal does not give way."""
+    try:
+        with open("/proc/sys/kernel/sched_autogroup_enabled", encoding="ascii") as fh:
+            if fh.read().strip() != "1":
+                return None
+        with open(f"/proc/{pid}/autogroup", encoding="ascii") as fh:
+            name, _, nice = fh.read().split()  # "/autogroup-13 nice 0"
+        return name, int(nice)
+    except (OSError, ValueError):
+        return None
+
+
+def gives_way(nice: int, group: tuple[str, int] | None, own_nice: int,
+              own_group: tuple[str, int] | None) -> bool:
+    """Whether a process at ``nice`` in autogroup ``group`` gives way to this one: at least
+    :data:`GIVES_WAY_NICE` levels nicer, compared within one group (or with no groups) and
+    by the groups' nice across two."""
+    if own_group is not None and group is not None and group[0] != own_group[0]:
+        return group[1] >= own_group[1] + GIVES_WAY_NICE
+    if (own_group is None) != (group is None):
+        return False  # one side's group unknown: assume it competes
+    return nice >= own_nice + GIVES_WAY_NICE
+
+
 def _cpu_snapshot(own_nice: int) -> tuple[float, float, dict[int, float]]:
     """Busy CPU seconds so far: the system's, this process's, and each process's that gives
-    way to this one (pid -> seconds; nice at least ``own_nice + GIVES_WAY_NICE``)."""
+    way to this one (pid -> seconds; :func:`gives_way`)."""
     import psutil
 
     system = psutil.cpu_times()
@@ -77,11 +108,14 @@ def _cpu_snapshot(own_nice: int) -> tuple[float, float, dict[int, float]]:
     used = sum(getattr(system, f) for f in system._fields if f not in idle)
     me = psutil.Process()
     own = me.cpu_times()
+    own_group = autogroup()
     lower: dict[int, float] = {}
     for proc in psutil.process_iter(["nice", "cpu_times"]):
         nice, times = proc.info["nice"], proc.info["cpu_times"]
-        if proc.pid != me.pid and nice is not None and times is not None \
-                and nice >= own_nice + GIVES_WAY_NICE:
+        if proc.pid == me.pid or nice is None or times is None \
+                or (own_group is None and nice < own_nice + GIVES_WAY_NICE):
+            continue
+        if gives_way(nice, autogroup(proc.pid) if own_group else None, own_nice, own_group):
             lower[proc.pid] = times.user + times.system
     return used, own.user + own.system, lower
 
