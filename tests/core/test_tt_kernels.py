@@ -473,8 +473,8 @@ def test_the_deflated_subspace_resolves_a_tail_float32_cannot_see_beside_the_top
 def test_eigh_desc_deflates_a_dominant_eigenvalue_on_both_paths(monkeypatch, s, path):
     # above PARTIAL_EIGH_MIN the partial solver, below it the full float32 eigh: deflated
     # and refined, the rank-20 basis keeps the exact energy to 1e-5; not deflated
-    # (DOMINANT_SHARE out of reach) the float32 work on G leaks more even after the float64
-    # refinement
+    # (DOMINANT_SHARE out of reach) the float32 eigh's vectors leak more than the whole tail
+    # again after the float64 refinement (the partial path's float64 products resolve it)
     from ttcore.linalg import eig
 
     monkeypatch.setattr(eig, "PARTIAL_EIGH_MIN", 200)
@@ -498,7 +498,8 @@ def test_eigh_desc_deflates_a_dominant_eigenvalue_on_both_paths(monkeypatch, s, 
     calls.clear()
     _, vec, _ = eig.eigh_desc(g64.astype(np.float32), norm2, allowance, None, gram64=g64)
     assert "deflated_eigh" not in calls and "deflated_full_eigh" not in calls
-    assert _leak(q, lam, vec, r) > exact * (1 + 1e-3)
+    if path == "deflated_full_eigh":  # the float32 eigh cannot see a tail below 1e8 * 6e-8
+        assert _leak(q, lam, vec, r) > 1.5 * exact
 
 
 def test_a_deflated_rank_near_half_the_size_goes_to_the_deflated_full_eigh(monkeypatch):
