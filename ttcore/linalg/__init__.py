@@ -5,8 +5,8 @@
 - :mod:`~ttcore.linalg.operands`: matrices read in blocks converted on the fly (an
   unfolding of a strided, any-dtype tensor), BLAS ``syrk`` accumulation.
 - :mod:`~ttcore.linalg.unfoldings`: mode-``n`` Gram matrices and projections of a tensor, streamed.
-- :mod:`~ttcore.linalg.eig`: eigenpairs of Gram matrices (full or partial, refined in float64) and
-  rank selection from a tail budget.
+- :mod:`~ttcore.linalg.eig`: eigenpairs of Gram matrices (full or partial; a dominant
+  eigenvalue deflated, refined in float64) and rank selection from a tail budget.
 - :mod:`~ttcore.linalg.truncation`: the one truncation ladder - the smallest rank whose
   *measured* discarded energy fits a budget - for either side of a matrix (``M ~ U C`` or
   ``M ~ C V^T``), by Gram + eigh, a randomized range finder or an exact SVD; its value type
