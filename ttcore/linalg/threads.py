@@ -10,10 +10,10 @@ system's CPU time minus this process's over a short window (what runs right now)
 counting processes that give way to this one: those at least :data:`GIVES_WAY_NICE` nice
 levels nicer than it (a ``nice -n 19`` job beside a ``nice -n 5`` one gets 4 % of a shared
 core, so its core is this job's when it wants it), compared as the scheduler does when
-Linux's autogroups are on (:func:`gives_way`: by the groups' nice across sessions). The 1-minute load average is the
-fallback where that sample cannot be taken: it lags a minute and counts low-priority
-work, and a killed job's load once held a 25-minute TT-SVD on an idle machine to one
-thread. A core counts as free only when at least 0.7 of it is.
+Linux's autogroups are on (:func:`gives_way`: by the groups' nice across sessions). The
+1-minute load average is the fallback where that sample cannot be taken: it lags a minute
+and counts low-priority work, and a killed job's load once held a 25-minute TT-SVD on an
+idle machine to one thread. A core counts as free only when at least 0.7 of it is.
 Jobs below :data:`PROBE_MIN_VALUES` values take one thread without probing.
 """
 
@@ -37,7 +37,7 @@ BlasThreads = int | Literal["auto"] | None
 
 #: Seconds of the CPU-time sample in :func:`busy_elsewhere`.
 SAMPLE_SECONDS = 0.05
-#: Processes at least this many nice levels below this one do not count as busy: the
+#: Processes at least this many nice levels nicer than this one do not count as busy: the
 #: scheduler gives them 1/9 or less of a core this process also wants.
 GIVES_WAY_NICE = 10
 #: Jobs on fewer values than this run on one BLAS thread without probing: their products are
@@ -69,16 +69,26 @@ def usable_cores() -> int:
     return max(1, os.cpu_count() or 1)
 
 
-def autogroup(pid: int | str = "self") -> tuple[str, int] | None:
-    """Linux's scheduler autogroup of a process and that group's nice (``None`` when the
-    kernel groups no processes this way or does not say). With autogroups on (the default
-    of many desktop kernels) the scheduler first shares the cores between the groups - one
-    per session - by the groups' nice, and a process's own nice only counts within its
-    group: a ``nice -n 19`` job started from another terminal does not give way."""
+def _autogroups_on() -> bool:
+    """Whether the kernel groups processes into scheduler autogroups (Linux only)."""
     try:
         with open("/proc/sys/kernel/sched_autogroup_enabled", encoding="ascii") as fh:
-            if fh.read().strip() != "1":
-                return None
+            return fh.read().strip() == "1"
+    except OSError:
+        return False
+
+
+def autogroup(pid: int | str = "self", *, enabled: bool | None = None
+              ) -> tuple[str, int] | None:
+    """Linux's scheduler autogroup of a process and that group's nice (``None`` when the
+    kernel groups no processes this way or does not say; ``enabled``: that setting, when
+    the caller has read it already). With autogroups on (the default of many desktop
+    kernels) the scheduler first shares the cores between the groups - one per session -
+    by the groups' nice, and a process's own nice only counts within its group: a
+    ``nice -n 19`` job started from another terminal does not give way."""
+    if not (_autogroups_on() if enabled is None else enabled):
+        return None
+    try:
         with open(f"/proc/{pid}/autogroup", encoding="ascii") as fh:
             name, _, nice = fh.read().split()  # "/autogroup-13 nice 0"
         return name, int(nice)
@@ -108,14 +118,16 @@ def _cpu_snapshot(own_nice: int) -> tuple[float, float, dict[int, float]]:
     used = sum(getattr(system, f) for f in system._fields if f not in idle)
     me = psutil.Process()
     own = me.cpu_times()
-    own_group = autogroup()
+    grouped = _autogroups_on()
+    own_group = autogroup(enabled=grouped)
     lower: dict[int, float] = {}
     for proc in psutil.process_iter(["nice", "cpu_times"]):
         nice, times = proc.info["nice"], proc.info["cpu_times"]
         if proc.pid == me.pid or nice is None or times is None \
                 or (own_group is None and nice < own_nice + GIVES_WAY_NICE):
             continue
-        if gives_way(nice, autogroup(proc.pid) if own_group else None, own_nice, own_group):
+        group = autogroup(proc.pid, enabled=grouped) if own_group else None
+        if gives_way(nice, group, own_nice, own_group):
             lower[proc.pid] = times.user + times.system
     return used, own.user + own.system, lower
 
